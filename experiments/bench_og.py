@@ -72,9 +72,8 @@ def profile_og(drive: Drive):
     tf = (st - st[0]).astype(float)
     stage("interp counts + gyro", lambda: (np.interp(tf, (enc.stamps - st[0]).astype(float), enc.counts.astype(float)),
                                            np.interp(tf, (imu.stamps - st[0]).astype(float), imu.yaw_rate)))
-    still = stage("stationary_mask", lambda: og.stationary_mask(enc.stamps, enc.counts, imu.stamps,
-                                                               drive.calib.m_per_count, p))
-    stage("estimate_bias", lambda: og.estimate_bias(imu.stamps, imu.yaw_rate, still, p))
+    bias_still = stage("bias_and_standstill (detector, IMU alignment, bias)", lambda: og.bias_and_standstill(drive, p))
+    stage("estimate_bias", lambda: og.estimate_bias(imu.stamps, imu.yaw_rate, bias_still[1].mask, p))
     steps = stage("merged_steps (all of the above)", lambda: og.merged_steps(drive, p))
     xi = stage("xi column_stack + dtheta", lambda: np.column_stack([steps.d, np.zeros(len(steps)), steps.dtheta]))
     ex = stage("se2.exp", lambda: se2.exp(xi))

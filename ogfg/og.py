@@ -11,10 +11,15 @@ cumulative encoder count and the gyro rate are linearly interpolated, so
 
 The pose is the **wheel frame** (x along the rolling direction) in an odometry frame equal to the
 wheel frame at the first stamp. Gyro bias ``b``: initialised from the mean gyro over the first
-``init_s`` seconds in which the encoder shows no motion, then updated while the vehicle stands
-still by the first-order low-pass filter ``b <- b + (dt / tau) (w - b)`` (per gyro sample) and
-held while it moves. "Still" means the wheel moved at most ``still_distance_m`` within a window of
-``still_window_s`` centred on the sample.
+``init_s`` seconds of standstill, then updated while the vehicle stands still by the first-order
+low-pass filter ``b <- b + (dt / tau) (w - b)`` (per gyro sample) and held while it moves.
+
+**Standstill** is judged by :mod:`ogfg.standstill` from every sensor, not from the encoder alone (a
+locked wheel in a slide and a robot turning in place show no wheel motion): pass 1 with the
+encoder and the raw gyro, then the IMU alignment (:mod:`ogfg.imu_alignment`: gravity, mounting
+tilt, forward axis, grade; the yaw rate is taken about the vehicle's vertical), then pass 2 with
+the bias of pass 1 and the accelerometer, which gives the final bias. On clean data (a Boreas-like
+gravity-free IMU aligned with the vehicle, genuine stops) this is the paper's estimator.
 """
 from __future__ import annotations
 
@@ -25,20 +30,24 @@ from scipy.signal import lfilter
 
 from factors import se2
 
+from . import standstill as SS
 from .drive import Drive
 from .errors import InputError
+from .imu_alignment import AlignmentOptions, ImuAlignment, align_imu
+from .standstill import Standstill, StandstillParams
 from .trajectory import Trajectory
 
 
 @dataclass
 class BiasParams:
-    """Gyro-bias estimator settings (defaults follow the paper: 2 s initial stationary window)."""
+    """OG settings: the gyro-bias estimator (defaults follow the paper: 2 s initial stationary
+    window), the standstill detector and the IMU alignment."""
     init_s: float = 2.0            # length of the stationary window for the initial estimate [s]
     tau_s: float = 10.0            # time constant of the low-pass update during stops [s]
-    still_window_s: float = 0.5    # window over which "no motion" is judged [s]
-    still_distance_m: float = 0.005  # max wheel travel inside that window to count as still [m]
     update_during_stops: bool = True
     fixed: float | None = None     # use this bias [rad/s] instead of estimating it
+    standstill: StandstillParams = field(default_factory=StandstillParams)
+    imu: AlignmentOptions = field(default_factory=AlignmentOptions)
 
 
 @dataclass
@@ -46,8 +55,9 @@ class OdometrySteps:
     """OG increments on the merged time line (inputs to OG and to preintegration).
 
     ``stamps`` (K+1,) int64 ns; ``d`` (K,) m; ``dtheta_raw`` (K,) rad, gyro trapezoid *without*
-    bias correction; ``dt`` (K,) s; ``bias`` (K+1,) rad/s, OG's bias estimate at each stamp;
-    ``still`` (K+1,) bool, the stationary flag.
+    bias correction (the rate about the vehicle's vertical, ``alignment.yaw_rate``); ``dt`` (K,) s;
+    ``bias`` (K+1,) rad/s, OG's bias estimate at each stamp; ``still`` (K+1,) bool, the standstill
+    flag; ``standstill`` the detector's output at the IMU stamps; ``alignment`` the IMU alignment.
     """
     stamps: np.ndarray
     d: np.ndarray
@@ -56,6 +66,8 @@ class OdometrySteps:
     bias: np.ndarray
     still: np.ndarray
     warnings: list = field(default_factory=list)
+    standstill: Standstill | None = None
+    alignment: ImuAlignment | None = None
 
     @property
     def dtheta(self) -> np.ndarray:
@@ -77,36 +89,13 @@ class OGResult:
         return self.trajectory.interpolate(stamps)
 
 
-def stationary_mask(enc_stamps, counts, query_stamps, m_per_count, params: BiasParams):
-    """True where the wheel moved at most ``still_distance_m`` within ``still_window_s``
-    (the larger of the travels in the half windows before and after: a roll-back still counts)."""
-    half = int(params.still_window_s * 0.5e9)
-    q = (np.asarray(query_stamps, dtype=np.int64) - enc_stamps[0]).astype(float)
-    te = (enc_stamps - enc_stamps[0]).astype(float)
-    c = counts.astype(float)
-    mid = np.interp(q, te, c)
-    lim = params.still_distance_m / m_per_count        # in counts
-    still = np.abs(np.interp(q + half, te, c) - mid) <= lim
-    # the window before only matters where the window after was still (saves work on long drives)
-    idx = np.flatnonzero(still)
-    still[idx] = np.abs(mid[idx] - np.interp(q[idx] - half, te, c)) <= lim
-    return still
-
-
-def _runs(mask):
-    """Start/end (exclusive) indices of the True runs of a boolean array."""
-    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
-    d = np.diff(m)
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
-
-
 def estimate_bias(gyro_stamps, yaw_rate, still, params: BiasParams):
     """Bias at every gyro sample (see module docstring). Returns (bias, warnings)."""
     n = len(yaw_rate)
     warnings = []
     if params.fixed is not None:
         return np.full(n, float(params.fixed)), warnings
-    starts, ends = _runs(still)
+    starts, ends = SS.runs(still)
     dur = (gyro_stamps[np.maximum(ends - 1, 0)] - gyro_stamps[starts]) * 1e-9 if len(starts) else np.array([])
     long_runs = np.flatnonzero(dur >= params.init_s - 1e-9) if len(starts) else np.array([], int)
     if len(long_runs):
@@ -166,6 +155,25 @@ def _union_sorted(a, b):
     return s[np.concatenate([[True], s[1:] != s[:-1]])]
 
 
+def bias_and_standstill(drive: Drive, params: BiasParams) -> tuple[np.ndarray, Standstill, ImuAlignment, list]:
+    """Gyro bias at the IMU stamps, the standstill detector's output and the IMU alignment, in the
+    order the module docstring gives (pass 1, alignment, pass 2). Returns (bias, standstill,
+    alignment, warnings)."""
+    enc, imu, p = drive.encoder, drive.imu, params.standstill
+    mpc = drive.calib.m_per_count
+    first = SS.detect(enc.stamps, enc.counts, mpc, imu.stamps, imu.yaw_rate, p)
+    al = align_imu(imu, enc.stamps, enc.counts, mpc, drive.calib.T_gt_wheel, first.mask, params.imu,
+                   drive.meta.get("accel_gravity_removed"), source=imu.source or "imu")
+    acc = al.accel_gt if al.usable else None
+    w = al.yaw_rate
+    if acc is not None or al.gyro_levelled:          # pass 1 again with what the alignment added
+        first = SS.detect(enc.stamps, enc.counts, mpc, imu.stamps, w, p, None, acc, first)
+    b1, _ = estimate_bias(imu.stamps, w, first.mask, params)
+    still = SS.detect(enc.stamps, enc.counts, mpc, imu.stamps, w, p, b1, acc, first)
+    bias, warnings = estimate_bias(imu.stamps, w, still.mask, params)
+    return bias, still, al, warnings
+
+
 def merged_steps(drive: Drive, params: BiasParams | None = None) -> OdometrySteps:
     """Build the merged time line and OG increments (vectorised)."""
     params = params or BiasParams()
@@ -177,14 +185,12 @@ def merged_steps(drive: Drive, params: BiasParams | None = None) -> OdometryStep
                        imu.stamps[(imu.stamps >= t0) & (imu.stamps <= t1)])
     tf = (st - t0).astype(float)
     c = np.interp(tf, (enc.stamps - t0).astype(float), enc.counts.astype(float))
-    w_raw = imu.yaw_rate
-    still_g = stationary_mask(enc.stamps, enc.counts, imu.stamps, drive.calib.m_per_count, params)
-    bias_g, warnings = estimate_bias(imu.stamps, w_raw, still_g, params)
+    bias_g, still_g, al, warnings = bias_and_standstill(drive, params)
     tg = (imu.stamps - t0).astype(float)
-    w, bias, still = (np.interp(tf, tg, f) for f in (w_raw, bias_g, still_g.astype(float)))
+    w, bias, still = (np.interp(tf, tg, f) for f in (al.yaw_rate, bias_g, still_g.mask.astype(float)))
     dt = np.diff(st) * 1e-9
     return OdometrySteps(st, drive.calib.m_per_count * np.diff(c), 0.5 * (w[:-1] + w[1:]) * dt,
-                         dt, bias, still > 0.5, warnings)
+                         dt, bias, still > 0.5, warnings, still_g, al)
 
 
 def run_og(drive: Drive, params: BiasParams | None = None) -> OGResult:

@@ -85,7 +85,8 @@ def test_bias_initialised_from_first_still_window_and_updated_at_stops():
     t = np.arange(0, 120, dt)
     # still 0-5 s, drive 5-60 s, still 60-100 s (bias has changed), drive after
     moving = ((t > 5) & (t < 60)) | (t > 100)
-    speed = np.where(moving, 8.0, 0.0)
+    # accelerate / brake at 2 m/s^2 (a physical stop: the detector rejects stops from speed in 0 s)
+    speed = np.clip(np.minimum.reduce([2 * (t - 5), 2 * (60 - t)]), 0, 8) + np.clip(2 * (t - 100), 0, 8)
     counts = np.round(np.cumsum(speed) * dt / 1e-3).astype(np.int64)
     true_bias = np.where(t < 30, 0.01, 0.013)
     w = true_bias + rng.normal(0, 0.002, len(t)) + np.where(moving, 0.05 * np.sin(t), 0.0)

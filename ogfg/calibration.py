@@ -305,6 +305,19 @@ def bootstrap_replicates(s: CalibrationSamples, x: np.ndarray, blocks: np.ndarra
     return X
 
 
+def honest_std(replicates: np.ndarray, n_blocks: int) -> tuple[np.ndarray, float]:
+    """Std of block-bootstrap ``replicates`` (B, P) made honest for ``n_blocks`` independent
+    blocks: the bootstrap variance of a mean of n blocks is (n - 1) / n of the unbiased one, and
+    the estimate's error divided by it follows Student's t with n - 1 degrees of freedom, not a
+    normal law. The std is therefore multiplied by ``k = sqrt(n / (n - 1)) t_{n-1}(0.975) / 1.96``
+    so that +-1.96 std is the 95 % t interval (k = 1.06 for 30 blocks, 1.22 for 10, 1.44 for 6).
+    Returns (std (P,), k)."""
+    from scipy.stats import norm, t
+    n = int(n_blocks)
+    k = float(np.sqrt(n / (n - 1)) * t.ppf(0.975, n - 1) / norm.ppf(0.975)) if n > 1 else np.inf
+    return np.std(replicates, axis=0, ddof=1) * k, k
+
+
 def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s: float = 0.2,
               min_speed: float = 1.0, loss: str = "cauchy", f_scale: float = 0.05,
               std_method: str = "bootstrap", n_boot: int = 100, block_s: float = 20.0, seed: int = 0,

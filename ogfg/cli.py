@@ -22,7 +22,7 @@ Typical use:
   ogfg smooth SEQ_DIR --out OUT               slip-aware factor-graph smoothing (batch; --isam2)
   ogfg eval PRED_DIR --gt BOREAS_ROOT         Boreas leaderboard metric of prediction files
   ogfg simulate --scenario drift --out DIR    write a simulated Boreas-layout sequence
-  ogfg calibrate SEQ_DIR [SEQ_DIR ...] --out calib.yaml   wheel scale + pose from GT velocities
+  ogfg calibrate SEQ_DIR|BAG [...] --out calib.yaml   wheel scale + pose from GT velocities or positions
   ogfg slip SEQ_DIR --out DIR                 RMS side / forward slip vs GT, slip plots, OG error
 """
 
@@ -163,25 +163,51 @@ def cmd_demo(args):
 
 def cmd_calibrate(args):
     from .calibration import calibrate, save_result, simulated_truth
+    from .calibration_positions import calibrate_positions
     from .drive import Calibration
-    from .readers.boreas import read_boreas
+    from .readers import drive_kind, open_drive
     t0 = time.perf_counter()
+    init = None
     if args.init:
         try:
             init = Calibration.load(args.init)
-        except ValueError as e:
+        except (OSError, ValueError) as e:
             raise InputError("--init: " + " ".join(str(e).split())) from None   # one line
-    else:
-        init = Calibration(notes="Boreas defaults (ogfg.drive)")
+    kinds = {seq: drive_kind(seq) for seq in args.seq_dirs}
+    boreas = [k == "boreas" for k in kinds.values()]
+    if any(boreas) and not all(boreas):
+        raise InputError("calibrate: Boreas folders and ROS bags cannot share one calibration (they count the wheel "
+                         "in different units): " + ", ".join(f"{s} ({k})" for s, k in kinds.items()))
+    boreas = all(boreas)
+    # Boreas folders start from the Boreas defaults (never the folder's own file: for simulated
+    # folders that is the truth); bags from what the reader makes of the bag options
+    reader_calib = init or (Calibration(notes="Boreas defaults (ogfg.drive)") if boreas else None)
     drives = []
     for seq in args.seq_dirs:
         with progress.stage(f"reading {seq}"):
-            drives.append(read_boreas(seq, calib=init))
-    with progress.stage(f"calibrating on {len(drives)} sequence(s)"):
-        res = calibrate(drives, initial=init, window_s=args.window, min_speed=args.min_speed, loss=args.loss,
-                        f_scale=args.f_scale, std_method=args.std, n_boot=args.n_boot, block_s=args.block)
+            d = open_drive(seq, calib=reader_calib, **_bag_options(args))
+        for w in d.meta.get("warnings", []):
+            print(f"warning: {seq}: {w}", file=sys.stderr)
+        if d.gt is None:
+            raise InputError(f"{seq}: no ground truth to calibrate against"
+                             + ("" if boreas else " (give the GT topic: --gt-topic, Odometry / PoseStamped / NavSatFix)"))
+        drives.append(d)
+    no_vel = [d.sequence for d in drives if d.gt.body_velocity is None or d.gt.yaw_rate is None]
+    method = args.method if args.method != "auto" else ("positions" if no_vel else "velocity")
+    if method == "velocity" and no_vel:
+        raise InputError(f"calibrate: {', '.join(no_vel)}: the ground truth has positions only (no velocity); "
+                         "use --method positions (or auto)")
+    start = init or (Calibration(notes="Boreas defaults (ogfg.drive)") if boreas else drives[0].calib)
+    with progress.stage(f"calibrating on {len(drives)} recording(s) from GT {method}"):
+        if method == "velocity":
+            res = calibrate(drives, initial=start, window_s=args.window, min_speed=args.min_speed, loss=args.loss,
+                            f_scale=0.05 if args.f_scale is None else args.f_scale, std_method=args.std,
+                            n_boot=args.n_boot or 100, block_s=args.block)
+        else:
+            res = calibrate_positions(drives, initial=start, segment_s=args.segment, loss=args.loss,
+                                      f_scale=args.f_scale, std_method=args.std, n_boot=args.n_boot or 200)
     path = save_result(res, args.out)
-    print(res.summary(truth=simulated_truth(args.seq_dirs[0])))
+    print(res.summary(truth=simulated_truth(args.seq_dirs[0]) if boreas else None))
     for w in res.warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {path} (calibrated in {time.perf_counter() - t0:.1f} s)")
@@ -207,26 +233,38 @@ def cmd_slip(args):
 
 
 def _add_calibrate_slip_parsers(sub):
-    p = sub.add_parser("calibrate", help="wheel calibration (metres per count, wheel pose) from GT velocities",
-                       description="Fit metres-per-count and the wheel's planar pose (x, y, yaw) in the GT frame "
-                       "to one or many sequences by nonlinear least squares: R(yaw) [m c_dot, 0] = v_GT + "
-                       "omega x p over 0.2 s windows while moving. Starts from the Boreas defaults (or --init). "
-                       "Writes the calibration with its standard deviations (block bootstrap) and the fit "
-                       "residuals; use it with ogfg og --calib.")
-    p.add_argument("seq_dirs", nargs="+", metavar="SEQ_DIR", help="sequence folder(s) with applanix/dmi.csv and GT")
+    p = sub.add_parser("calibrate", help="wheel calibration (metres per count, wheel pose) from GT velocities or positions",
+                       description="Fit metres-per-count and the wheel's planar pose in the GT frame to one or many "
+                       "recordings (Boreas folders or ROS bags, not mixed). With GT velocities (Boreas, Odometry "
+                       "GT): R(yaw) [m c_dot, 0] = v_GT + omega x p over 0.2 s windows while moving. With GT "
+                       "positions only (NavSatFix fixes): OG dead reckoning against the fixes over segments "
+                       "(--segment), giving the scale and the lever arm; the wheel yaw is not observable and held. "
+                       "Starts from the Boreas defaults for Boreas folders, from the bag options for bags (or "
+                       "--init). Writes the calibration with honest standard deviations (block bootstrap) and the "
+                       "fit; use it with ogfg og --calib.")
+    p.add_argument("seq_dirs", nargs="+", metavar="RECORDING", help="Boreas sequence folder(s) or ROS bag(s) with GT")
     p.add_argument("--out", required=True, metavar="FILE", help="calibration file to write (.yaml or .json)")
+    p.add_argument("--method", choices=["auto", "velocity", "positions"], default="auto",
+                   help="fit GT velocities or GT positions (default auto: positions when a recording's GT has no "
+                   "velocities, e.g. NavSatFix)")
     p.add_argument("--loss", choices=["linear", "soft_l1", "huber", "cauchy"], default="cauchy",
-                   help="robust loss (default cauchy: ignores slip windows; linear = plain least squares)")
-    p.add_argument("--f-scale", type=float, default=0.05, metavar="MPS",
-                   help="scale of the robust loss [m/s] (default 0.05)")
-    p.add_argument("--window", type=float, default=0.2, metavar="S", help="velocity window [s] (default 0.2)")
+                   help="robust loss (default cauchy: ignores slip windows / GNSS outliers; linear = plain least squares)")
+    p.add_argument("--f-scale", type=float, default=None, metavar="S",
+                   help="scale of the robust loss: m/s for velocities (default 0.05), metres for positions "
+                   "(default 3 x the robust residual sigma)")
+    p.add_argument("--window", type=float, default=0.2, metavar="S", help="velocities: window [s] (default 0.2)")
     p.add_argument("--min-speed", type=float, default=1.0, metavar="MPS",
-                   help="use windows with GT speed above this [m/s] (default 1.0)")
-    p.add_argument("--init", metavar="FILE", help="initial calibration (default: the Boreas defaults)")
+                   help="velocities: use windows with GT speed above this [m/s] (default 1.0)")
+    p.add_argument("--segment", type=float, default=None, metavar="S",
+                   help="positions: segment length [s], each with its own alignment and gyro-bias drift (default "
+                   "60, shortened down to 30 for short recordings so that there are 10 segments)")
+    p.add_argument("--init", metavar="FILE", help="initial calibration (default: Boreas defaults / the bag options)")
     p.add_argument("--std", choices=["bootstrap", "formal"], default="bootstrap",
                    help="standard deviations: block bootstrap (default, honest for correlated errors) or formal")
-    p.add_argument("--n-boot", type=int, default=100, metavar="N", help="bootstrap replicates (default 100)")
-    p.add_argument("--block", type=float, default=20.0, metavar="S", help="bootstrap block length [s] (default 20)")
+    p.add_argument("--n-boot", type=int, default=None, metavar="N",
+                   help="bootstrap replicates (default 100 for velocities, 200 for positions)")
+    p.add_argument("--block", type=float, default=20.0, metavar="S", help="velocities: bootstrap block length [s] (default 20)")
+    _add_bag_options(p)
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("slip", help="slip analysis against GT: RMS side/forward slip, plots, OG error",

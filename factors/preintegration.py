@@ -25,15 +25,23 @@ Right perturbations (``X <- X Exp(delta)``, gtsam convention). Perturbing step k
             [d_k - u_long dt_k, u_lat dt_k, dtheta_k], so dT(u) ~= dT Exp(J_slip u)
 
 (``db`` is a constant offset added to every step's ``b_lin`` of the interval; checked against finite
-differences and Monte Carlo in ``tests/test_preintegration.py``). Step noise model (white, independent
-per step)::
+differences and Monte Carlo in ``tests/test_preintegration.py``).
 
-    var_d   = sigma_q^2   + (sigma_rel     |d_k|)^2     encoder: floor (quantisation-like) + scale noise
-    var_lat = sigma_lat^2 + (sigma_lat_rel |d_k|)^2     small lateral (non-holonomic violation) noise
-    var_th  = sigma_gyro^2 dt_k                          gyro white noise density sigma_gyro [rad/s/sqrt(Hz)]
+Noise model — **independent of the sample rate** (the merged time line has one step per encoder
+*and* per gyro sample; steps interpolated between encoder samples are not independent measurements,
+so no term may grow with the number of steps)::
 
-Note: true quantisation error telescopes (does not accumulate per step) and the trapezoid correlates
-neighbouring gyro steps; the white model is the usual conservative simplification.
+    var_d_k   = sigma_dist^2 |d_k|          forward: a random walk in distance, density [m^2 / m]
+    var_lat_k = sigma_lat^2  |d_k|          lateral (non-holonomic violation), density [m^2 / m]
+    var_th_k  = sigma_gyro^2 dt_k           gyro white noise, density [rad^2/s^2/Hz]
+    + sigma_quant^2 (forward and lateral) on the first and the last step of every interval
+
+The last term is the encoder quantisation: the count error at a stamp telescopes through all the
+steps between two stamps, so only the interval's two ends carry it (uniform over one count:
+``sigma_quant = m_per_count / sqrt(12)``; applied isotropically, which also gives a standstill
+interval a small lateral variance). Neighbouring intervals share an end, so their quantisation errors
+are correlated (ignored: factors are independent), and the trapezoid correlates neighbouring gyro
+steps (ignored); both are small at 0.1 s keyframes.
 """
 from __future__ import annotations
 
@@ -53,19 +61,23 @@ _CHUNK_STEPS = 1 << 18   # steps per vectorised batch (bounds the memory of the 
 
 @dataclass(frozen=True)
 class StepNoise:
-    """White per-step noise of one raw OG step (see module docstring for the formulas and units)."""
-    sigma_q: float = 1.5e-4        # m per step: distance floor (e.g. m_per_count / sqrt(12))
-    sigma_rel: float = 2e-3        # 1: distance noise relative to |d| (slip-free scale jitter)
-    sigma_lat: float = 2e-5        # m per step: lateral floor
-    sigma_lat_rel: float = 1e-3    # 1: lateral noise relative to |d|
-    sigma_gyro: float = 2e-3       # rad/s/sqrt(Hz): gyro white-noise density
+    """Wheel + gyro noise of the preintegration (see module docstring for the model and units)."""
+    sigma_dist: float = 1e-3       # m/sqrt(m): forward distance noise density (slip-free tyre jitter)
+    sigma_lat: float = 3e-4        # m/sqrt(m): lateral noise density
+    sigma_quant: float = 1.5e-4    # m: encoder quantisation at each interval end (m_per_count / sqrt(12))
+    sigma_gyro: float = 1e-4       # rad/s/sqrt(Hz): gyro white-noise density
 
-    def variances(self, d, dt):
-        """Per-step diagonal of Q, shape (N, 3): [var_d m^2, var_lat m^2, var_theta rad^2]."""
+    def variances(self, d, dt, kf_index=None):
+        """Per-step diagonal of Q, shape (N, 3): [var_d m^2, var_lat m^2, var_theta rad^2]; with
+        ``kf_index`` (K+1,) the quantisation terms on each interval's first and last step included."""
         d = np.abs(np.asarray(d, dtype=float))
-        return np.column_stack([self.sigma_q ** 2 + (self.sigma_rel * d) ** 2,
-                                self.sigma_lat ** 2 + (self.sigma_lat_rel * d) ** 2,
-                                self.sigma_gyro ** 2 * np.asarray(dt, dtype=float)])
+        q = np.column_stack([self.sigma_dist ** 2 * d, self.sigma_lat ** 2 * d,
+                             self.sigma_gyro ** 2 * np.asarray(dt, dtype=float)])
+        if kf_index is not None:
+            kf = np.asarray(kf_index, np.int64)
+            for ends in (kf[:-1], kf[1:] - 1):         # first and last step (both for a one-step interval)
+                np.add.at(q, (ends, slice(0, 2)), self.sigma_quant ** 2)
+        return q
 
 
 @dataclass
@@ -243,7 +255,7 @@ def _preintegrate_core(d, dtheta_raw, dt, b_step, kf_index, noise: StepNoise):
     C = _interval_products(E, starts, lengths)
     last = starts + lengths - 1
     dT = np.column_stack([C[last, :2], se2.wrap(C[last, 2])])
-    q = noise.variances(d_, dt_)
+    q = noise.variances(d_, dt_, kf_index - s0)
     K = len(starts)
     cov = np.empty((K, 3, 3))
     J_b = np.empty((K, 3))
@@ -288,17 +300,13 @@ def _preintegrate_core(d, dtheta_raw, dt, b_step, kf_index, noise: StepNoise):
     return dT, cov, J_b, J_s, J_slip, b_ref, duration, distance
 
 
-def preintegrate(d, dtheta_raw, dt, b_lin, kf_index, *, sigma_q=StepNoise.sigma_q,
-                 sigma_rel=StepNoise.sigma_rel, sigma_lat=StepNoise.sigma_lat,
-                 sigma_lat_rel=StepNoise.sigma_lat_rel, sigma_gyro=StepNoise.sigma_gyro,
-                 noise: StepNoise | None = None) -> Preintegrated:
+def preintegrate(d, dtheta_raw, dt, b_lin, kf_index, noise: StepNoise | None = None) -> Preintegrated:
     """Preintegrate raw OG steps over keyframe intervals (see module docstring).
 
     ``d`` (N,) m, ``dtheta_raw`` (N,) rad (gyro trapezoid without bias), ``dt`` (N,) s;
     ``b_lin`` bias linearisation point [rad/s]: scalar, (N,) per step, or (N+1,) per stamp (OG's
     ``OdometrySteps.bias``; then step k uses the trapezoid mean ``(b_k + b_{k+1}) / 2``, exactly as OG).
-    ``kf_index`` (K+1,) strictly increasing step indices in [0, N]. Noise: the ``sigma_*`` keywords or
-    a :class:`StepNoise` (which wins).
+    ``kf_index`` (K+1,) strictly increasing step indices in [0, N]; ``noise`` a :class:`StepNoise`.
     """
     d = np.asarray(d, dtype=float)
     dtheta_raw = np.asarray(dtheta_raw, dtype=float)
@@ -320,7 +328,7 @@ def preintegrate(d, dtheta_raw, dt, b_lin, kf_index, *, sigma_q=StepNoise.sigma_
                          f"{kf[i]}, {kf[i + 1]})")
     if kf[0] < 0 or kf[-1] > n:
         raise ValueError(f"preintegrate: kf_index must lie in [0, {n}], got [{kf[0]}, {kf[-1]}]")
-    noise = noise or StepNoise(sigma_q, sigma_rel, sigma_lat, sigma_lat_rel, sigma_gyro)
+    noise = noise or StepNoise()
     b_step = _as_step_bias(b_lin, n)
     if not np.all(np.isfinite(b_step)):
         raise ValueError("preintegrate: non-finite bias linearisation point")

@@ -9,8 +9,9 @@ and mounting vary, every real road has grades. :func:`align_imu` decides from th
    ~0 (removed); anything else, or a 2-axis accelerometer claimed to include gravity, makes the
    accelerometer unusable. A reader's documented flag that disagrees with the data is overruled, with
    a note.
-2. **Mounting tilt** (gravity included): the rotation ``R_level_imu`` taking the standstill gravity
-   direction to z-up with no yaw (the vehicle is level on average). The gyro is rotated by it too, so
+2. **Mounting tilt** (gravity included): the rotation ``R_level_imu`` taking the mean gravity
+   direction over the drive, the wheel's own acceleration removed, to z-up with no yaw (the
+   vehicle is level on average; stops alone would take the slope they are on for the mounting). The gyro is rotated by it too, so
    the yaw rate is the rate about the vehicle's vertical, not about a tilted sensor axis (6 deg of tilt
    scale the yaw rate by cos 6 deg = 0.9945 otherwise) — from a tilt of ``GYRO_TILT_MIN`` (2 deg) on:
    below it the effect (1 - cos, < 6e-4) is no larger than the tilt's own uncertainty from the
@@ -96,6 +97,7 @@ class ImuAlignment:
     yaw_source: str = ""
     grade_max: float | None = None     # largest |tilt| the filter tracked beyond the static one [rad]
     gyro_levelled: bool = False        # yaw_rate is the levelled gyro (tilt >= GYRO_TILT_MIN), not gyro z
+    reason: str = ""                   # why the accelerometer is not usable (empty when it is)
     notes: list = field(default_factory=list)
 
     @property
@@ -266,6 +268,8 @@ def align_imu(imu, enc_stamps, counts, m_per_count, T_gt_wheel, still, options: 
     elif not three:
         included = False if gravity_removed_flag else None
         gsrc = "documented by the reader (2-axis accelerometer: not checkable)"
+        if included is None:
+            notes.append(f"{source}: a 2-axis accelerometer not documented as gravity-free: accelerometer not used")
     elif abs(gmean - G0) <= GRAVITY_TOL:
         included, gsrc = True, f"mean specific force over {where}"
     elif gmean <= GRAVITY_TOL:
@@ -278,38 +282,48 @@ def align_imu(imu, enc_stamps, counts, m_per_count, T_gt_wheel, still, options: 
             and included == bool(gravity_removed_flag):
         notes.append(f"{source}: documented as gravity {'removed' if gravity_removed_flag else 'included'}, but the "
                      f"data say {'included' if included else 'removed'} (mean |f| {gmean:.2f} m/s^2): the data win")
-    # 2. tilt
+    # 2. forward axis (on a coarsely levelled accelerometer; trends removed, so the tilt barely matters)
+    raw_rate = gyro[:, 2] if gyro.shape[1] == 3 else gyro[:, 0]
+    v_w = wheel_speed(enc_stamps, counts, m_per_count, imu.stamps)
+    _, a_gt = wheel_accel_gt(imu.stamps, v_w, raw_rate, T_gt_wheel)
+    moving = np.abs(v_w) > MOVING_MPS
+    auto_tilt = isinstance(o.tilt, str) and o.tilt == "auto"
     if isinstance(o.tilt, str) and o.tilt == "none":
         R, tsrc = np.eye(3), "given: none"
     elif not isinstance(o.tilt, str):
         R, tsrc = tilt_rotation(*o.tilt), "given"
     elif included and three:
-        R, tsrc = level_rotation(fbar), f"gravity direction over {where}"
+        R = level_rotation(acc.mean(axis=0))
+        tsrc = ("mean gravity direction over the drive, the wheel's own acceleration removed (the vehicle's "
+                "average attitude; stops alone would take their slope for the mounting)")
     else:
         R, tsrc = np.eye(3), "not observable (gravity removed): assumed level"
+    f_level = acc @ R.T if three else np.column_stack([acc[:, :2], np.zeros(len(acc))])
+    if isinstance(o.yaw, str):
+        alpha, _, _ = forward_yaw(imu.stamps, f_level[:, :2], a_gt, moving)
+        ysrc = "fit of the specific force to the wheel's acceleration"
+    else:
+        alpha, ysrc = float(o.yaw), "given"
+    # 3. mounting tilt: the mean up direction once the wheel's acceleration is taken out
+    if auto_tilt and included and three:
+        a_level = a_gt @ _rot_z(alpha)                 # R(-alpha) a, row-wise
+        up = (f_level - np.column_stack([a_level, np.zeros(len(a_level))])).mean(axis=0)
+        R = level_rotation(up) @ R
+        f_level = acc @ R.T
     w_level = gyro @ R.T if three else gyro
     # the yaw rate about the vertical differs from the sensor z rate by 1 - cos(tilt) (1.5e-4 at 1 deg): below
-    # GYRO_TILT_MIN the accelerometer bias (~0.05 m/s^2 = 0.3 deg of apparent tilt) makes the tilt as uncertain
-    # as its effect, so the gyro z axis is used as it is (OG stays the paper's on level IMUs)
+    # GYRO_TILT_MIN the accelerometer bias (~0.05 m/s^2 = 0.3 deg of apparent tilt) and the route's mean grade
+    # make the tilt as uncertain as its effect, so the gyro z axis is used as it is (OG stays the paper's on
+    # level IMUs)
     tilt_angle = float(np.arccos(np.clip(R[2, 2], -1.0, 1.0)))
-    w_yaw = w_level if tilt_angle >= GYRO_TILT_MIN else gyro
-    yaw_rate = w_yaw[:, 2] if w_yaw.shape[1] == 3 else w_yaw[:, 0]
-    out = ImuAlignment(included, gmean, R, 0.0, yaw_rate, None, False, tilt_source=tsrc, notes=notes,
-                       gyro_levelled=tilt_angle >= GYRO_TILT_MIN)
+    levelled = three and tilt_angle >= GYRO_TILT_MIN
+    yaw_rate = w_level[:, 2] if levelled else raw_rate
+    out = ImuAlignment(included, gmean, R, alpha, yaw_rate, None, False, tilt_source=tsrc, yaw_source=ysrc,
+                       notes=notes, gyro_levelled=levelled)
     if included is None:
         out.yaw_source = "not estimated"
+        out.reason = notes[-1]
         return out
-    f_level = acc @ R.T if three else np.column_stack([acc[:, :2], np.zeros(len(acc))])
-    # 3. forward axis
-    v_w = wheel_speed(enc_stamps, counts, m_per_count, imu.stamps)
-    _, a_gt = wheel_accel_gt(imu.stamps, v_w, yaw_rate, T_gt_wheel)
-    moving = np.abs(v_w) > MOVING_MPS
-    if isinstance(o.yaw, str):
-        alpha, r2, scale = forward_yaw(imu.stamps, f_level[:, :2], a_gt, moving)
-        out.yaw_source = "fit of the specific force to the wheel's acceleration"
-    else:
-        alpha, out.yaw_source = float(o.yaw), "given"
-    out.yaw = alpha
     # 4. grade / body tilt
     a_level = a_gt @ _rot_z(alpha)                     # R(-alpha) a, row-wise
     if included and three:
@@ -321,6 +335,7 @@ def align_imu(imu, enc_stamps, counts, m_per_count, T_gt_wheel, still, options: 
     out.accel_gt = f_h @ _rot_z(alpha).T
     if moving.sum() < 50:
         notes.append(f"{source}: too little driving to check the accelerometer against the wheel; not used")
+        out.reason = notes[-1]
         return out
     fa = moving_mean(imu.stamps, out.accel_gt, SMOOTH_S)[moving]
     aw = moving_mean(imu.stamps, a_gt, SMOOTH_S)[moving]
@@ -330,9 +345,14 @@ def align_imu(imu, enc_stamps, counts, m_per_count, T_gt_wheel, still, options: 
         notes.append(f"{source}: the vehicle barely accelerates (wheel acceleration std {signal:.3f} m/s^2 against "
                      f"{float(np.linalg.norm((fa - aw).std(axis=0))):.3f} m/s^2 of accelerometer noise and vibration, "
                      f"{MIN_SIGNAL_MPS2} needed): the accelerometer cannot be aligned or add information; not used")
+        out.reason = notes[-1]
         return out
     out.usable = bool(out.fit_r2 >= o.min_fit_r2 and 0.8 <= out.fit_scale <= 1.25)
     if not out.usable:
+        spread = float(np.linalg.norm(fa.std(axis=0)))
         notes.append(f"{source}: the accelerometer does not follow the wheel's acceleration (r2 {out.fit_r2:.2f}, "
-                     f"scale {out.fit_scale:.2f}): wrong axes, units or a broken sensor; accelerometer not used")
+                     f"scale {out.fit_scale:.2f}; the wheel's acceleration varies by {signal:.2f} m/s^2 (std), the "
+                     f"accelerometer's by {spread:.2f}): too little acceleration against its noise and vibration, "
+                     "or wrong axes / units; accelerometer not used")
+        out.reason = notes[-1]
     return out

@@ -230,7 +230,7 @@ def test_zero_rate_and_velocity_recover_bias():
     stamps, d, dth, dt, b_est, still, b_true = synthetic_drive(n=6000, bias_offset=2e-3, seed=2,
                                                                gyro_noise=5e-4)
     kf = P.keyframes_by_time(stamps, 0.1)
-    pre = P.preintegrate(d, dth, dt, b_est, kf, sigma_gyro=5e-4)
+    pre = P.preintegrate(d, dth, dt, b_est, kf, P.StepNoise(sigma_gyro=5e-4))
     st = motion.still_intervals(still, kf)
     assert st.sum() > 100
     rates, T = motion.interval_mean_rates(dth, dt, kf)

@@ -71,7 +71,7 @@ def test_matches_sequential_recursion():
     kf = np.array([0, 1, 37, 200, 600])
     pre = P.preintegrate(d, dth, dt, bias, kf)
     xi = xi_of(d, dth, dt, pre.b_lin)
-    q = pre.noise.variances(d, dt)
+    q = pre.noise.variances(d, dt, kf)
     for i, (a, b) in enumerate(zip(kf[:-1], kf[1:])):
         J = np.zeros(3)
         S = np.zeros((3, 3))
@@ -133,11 +133,11 @@ def test_covariance_monte_carlo():
     d, dth, dt, bias = curvy_steps(n=400, seed=2, stops=False)
     sl = slice(100, 160)                                          # 60 steps, a curve
     d, dth, dt = d[sl], dth[sl], dt[sl]
-    noise = P.StepNoise(sigma_q=3e-4, sigma_rel=5e-3, sigma_lat=1e-4, sigma_lat_rel=3e-3, sigma_gyro=5e-3)
+    noise = P.StepNoise(sigma_dist=5e-3, sigma_lat=2e-3, sigma_quant=3e-4, sigma_gyro=5e-3)
     pre = P.preintegrate(d, dth, dt, 0.004, [0, len(d)], noise=noise)
     assert abs(pre.dT[0, 2]) > 0.05 and pre.distance[0] > 5
     xi = xi_of(d, dth, dt, np.full(len(d), 0.004))
-    sd = np.sqrt(noise.variances(d, dt))
+    sd = np.sqrt(noise.variances(d, dt, [0, len(d)]))   # quantisation on the first and last step
     M = 20000
     T = np.zeros((M, 3))
     for k in range(len(d)):
@@ -157,7 +157,7 @@ def test_one_step_interval():
     d, dth, dt = np.array([1.3, 0.7]), np.array([0.2, -0.1]), np.array([0.1, 0.05])
     pre = P.preintegrate(d, dth, dt, 0.01, [0, 1, 2])
     xi = xi_of(d, dth, dt, np.full(2, 0.01))
-    q = pre.noise.variances(d, dt)
+    q = pre.noise.variances(d, dt, [0, 1, 2])
     for k in range(2):
         Jr = se2.right_jacobian(xi[k])
         assert np.allclose(pre.dT[k], se2.exp(xi[k]), atol=1e-15)
@@ -177,9 +177,37 @@ def test_zero_motion_interval():
     assert np.allclose(pre.J_b, np.column_stack([np.zeros(2), np.zeros(2), -T]), atol=1e-16)
     s = pre.noise
     for i in range(2):
-        assert np.allclose(pre.cov[i], np.diag([nz[i] * s.sigma_q ** 2, nz[i] * s.sigma_lat ** 2,
+        assert np.allclose(pre.cov[i], np.diag([2 * s.sigma_quant ** 2, 2 * s.sigma_quant ** 2,
                                                  s.sigma_gyro ** 2 * T[i]]), rtol=1e-12, atol=0)
     assert np.all(np.linalg.eigvalsh(pre.cov) > 0)
+
+
+def test_wheel_noise_does_not_depend_on_the_sample_rate():
+    """The same 0.1 s intervals of a drive, cut into 10 or 1000 merged steps (a faster gyro adds
+    interpolated steps, not independent wheel measurements): the same covariance. The old per-step
+    model grew the forward sigma per metre from 0.79 mm to 4.74 mm over this range."""
+    from ogfg.og import merged_steps
+    from ogfg.sim import simulate
+    res = simulate("nominal", "suburbs", seed=2, duration_s=60)
+    d = res.drive
+    covs = []
+    for hz in (100, 10000):
+        st = np.arange(d.encoder.stamps[0], d.encoder.stamps[-1], int(1e9 / hz), dtype=np.int64)
+        g = np.column_stack([np.interp(st, d.imu.stamps, d.imu.gyro[:, i]) for i in range(3)])
+        d2 = type(d)(d.encoder, type(d.imu)(st, g, None, "gyro"), d.calib)
+        steps = merged_steps(d2)
+        t = (steps.stamps - steps.stamps[0]) * 1e-9
+        kf = np.searchsorted(t, np.arange(20.0, 40.0, 0.1))    # the same interval boundaries (to 0.1 ms)
+        pre = P.preintegrate(steps.d, steps.dtheta_raw, steps.dt, 0.0, kf)
+        assert np.median(pre.n_steps) > (0.5 * hz / 10 if hz > 100 else 9)
+        # per metre and per second (the boundaries snap to the nearest merged stamp: lengths differ slightly)
+        covs.append((pre.cov[:, 0, 0] - 2 * pre.noise.sigma_quant ** 2) / np.maximum(pre.distance, 1e-9))
+        covs.append(pre.cov[:, 2, 2] / pre.duration)
+        dist = pre.distance
+    moving = dist > 0.5
+    assert moving.sum() > 50
+    assert np.allclose(covs[2][moving], covs[0][moving], rtol=0.02)     # forward variance per metre
+    assert np.allclose(covs[3], covs[1], rtol=1e-6)                      # gyro variance per second
 
 
 def test_repreintegrate():

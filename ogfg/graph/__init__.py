@@ -31,10 +31,10 @@ SIGMA_RW = 2e-5
 PRIOR_BIAS_SIGMA = 2e-3
 
 
-def preintegrate_steps(steps, kf_index, noise: StepNoise | None = None, **sigmas) -> Preintegrated:
+def preintegrate_steps(steps, kf_index, noise: StepNoise | None = None) -> Preintegrated:
     """Preintegrate :class:`ogfg.og.OdometrySteps` at OG's own bias estimate (``steps.bias`` per stamp),
     so that the preintegrated product is exactly OG's."""
-    return preintegrate(steps.d, steps.dtheta_raw, steps.dt, steps.bias, kf_index, noise=noise, **sigmas)
+    return preintegrate(steps.d, steps.dtheta_raw, steps.dt, steps.bias, kf_index, noise=noise)
 
 
 @dataclass

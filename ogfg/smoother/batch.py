@@ -76,7 +76,12 @@ def observability_report(model: Model) -> list[str]:
                         else "handled by robust wheel factors"))
     if model.still is not None and model.still.any() and not model.options.fix_bias:
         lines.append(f"zero-rate bias information from {int(model.still.sum())} standstill intervals")
-    return lines
+    st, al = model.steps.standstill, model.steps.alignment
+    if st is not None:
+        lines += st.summary()
+    if al is not None:
+        lines += al.summary()
+    return lines + list(model.notes)
 
 
 def dense_trajectory(model: Model, state: State) -> Trajectory:

@@ -9,11 +9,12 @@ Factors (``SmootherOptions`` switches them):
 
 * wheel+gyro (X_i, X_j, B_i, U_i): preintegrated OG motion, first-order bias and slip corrections;
 * bias random walk (B_i, B_i+1); prior on B_0 at OG's initial estimate; zero-rate priors on B at
-  standstill (the gyro then measures the bias);
-* accelerometer (X_i, V_i, X_j, V_j, B_i, A_i) with an accel-bias random walk, or, without an
-  accelerometer, the motion prior (white-noise acceleration) on (X_i, V_i, X_j, V_j);
+  standstill (the gyro then measures the bias), robust: a standstill can be wrong;
+* accelerometer (X_i, V_i, X_j, V_j, B_i, A_i) with an accel-bias random walk, on the horizontal
+  kinematic acceleration of the IMU alignment (gravity, tilt, axes and grade from the data), or,
+  without a usable accelerometer, the motion prior (white-noise acceleration) on (X_i, V_i, X_j, V_j);
 * non-holonomic: the lateral velocity of the wheel point equals the slip state U_lat (or 0);
-* zero velocity: V = 0 at standstill;
+* zero velocity: V = 0 at standstill (:mod:`ogfg.standstill`: every sensor agrees), robust;
 * slip prior U_i ~ 0: **the robust factor** (Cauchy/Huber/... or GNC): an interval whose wheel
   disagrees with the redundant information gets a non-zero slip and a low weight (the slip flag);
 * GNSS position fixes (optional), robust.
@@ -50,13 +51,13 @@ class SmootherOptions:
     fix_bias: bool = False             # hold the gyro bias at OG's estimate (OG special case)
     gnss: object = None                # None, or (stamps ns (M,), xy (M, 2) in the world, sigma_m) position fixes
     gnss_velocity: object = None       # None, or (stamps ns (M,), v (M, 2) in the world, sigma_mps) velocity fixes
-    # wheel / gyro noise
-    sigma_gyro: float = 1e-4           # gyro white noise [rad/s/sqrt(Hz)]
+    # wheel / gyro noise (factors.preintegration.StepNoise: densities, independent of the sample rate)
+    sigma_gyro: float = P.StepNoise.sigma_gyro    # gyro white noise [rad/s/sqrt(Hz)]
     sigma_bias_rw: float = 2e-6        # gyro bias random walk [rad/s/sqrt(s)] (MEMS in-run drift ~1e-6)
     sigma_bias0: float = 3e-4          # prior on the first bias around OG's estimate [rad/s]
-    sigma_rel: float = 2e-3            # slip-free wheel distance noise, relative
-    sigma_q: float = 1.5e-4            # wheel distance floor per step [m]
-    sigma_lat_rel: float = 1e-3        # lateral step noise, relative to distance
+    sigma_dist: float = P.StepNoise.sigma_dist    # slip-free wheel distance noise density [m/sqrt(m)]
+    sigma_lat: float = P.StepNoise.sigma_lat      # lateral wheel noise density [m/sqrt(m)]
+    sigma_quant: float | None = None   # encoder quantisation [m] (None: m_per_count / sqrt(12))
     # accelerometer / motion
     sigma_accel: float = 0.02          # accel white noise incl. vibration [m/s^2/sqrt(Hz)]
     sigma_accel_bias_rw: float = 1e-3  # [m/s^2/sqrt(s)]
@@ -85,6 +86,7 @@ class Model:
     init: State
     redundancy: list = field(default_factory=list)
     still: np.ndarray | None = None  # (K,) interval at standstill
+    notes: list = field(default_factory=list)   # decisions taken while building (report lines)
 
     @property
     def T_gw(self) -> np.ndarray:
@@ -120,16 +122,25 @@ def redundancy_sources(opt: SmootherOptions, drive: Drive) -> list[str]:
     return out
 
 
-def resolve_options(opt: SmootherOptions, drive: Drive) -> SmootherOptions:
+def resolve_options(opt: SmootherOptions, steps: OdometrySteps) -> tuple[SmootherOptions, list[str]]:
+    """Options with ``accel`` / ``motion_prior`` decided: the accelerometer only when the IMU
+    alignment (:mod:`ogfg.imu_alignment`) found it usable (gravity, tilt and axes known, fit to the
+    wheel good); else the motion prior, and a report line saying why."""
     from dataclasses import replace
-    has_accel = drive.imu.accel is not None and drive.imu.accel.shape[1] >= 2
-    accel = has_accel if opt.accel is None else bool(opt.accel and has_accel)
+    al = steps.alignment
+    usable = al is not None and al.usable
+    notes = []
+    if opt.accel is not False and al is not None and al.gravity_included is not None and not usable:
+        notes.append("accelerometer not used (see above): motion prior instead")
+    elif opt.accel and al is not None and al.gravity_included is None and al.accel_gt is None:
+        notes.append("accelerometer requested but the IMU has none usable: motion prior instead")
+    accel = usable if opt.accel is None else bool(opt.accel and usable)
     mp = (not accel) if opt.motion_prior is None else bool(opt.motion_prior)
-    return replace(opt, accel=accel, motion_prior=mp and not accel)
+    return replace(opt, accel=accel, motion_prior=mp and not accel), notes
 
 
 def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | None = None) -> Model:
-    opt = resolve_options(options or SmootherOptions(), drive)
+    opt, notes = resolve_options(options or SmootherOptions(), steps)
     red = redundancy_sources(opt, drive)
     extra = []
     if opt.gnss is not None:
@@ -139,8 +150,9 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
     kf = P.keyframes_by_time(steps.stamps, opt.keyframe_period_s)
     if extra:
         kf = np.unique(np.concatenate([kf, P.keyframes_at_stamps(steps.stamps, np.concatenate(extra))]))
-    noise = P.StepNoise(sigma_q=opt.sigma_q, sigma_rel=opt.sigma_rel, sigma_lat=2e-5,
-                        sigma_lat_rel=opt.sigma_lat_rel, sigma_gyro=opt.sigma_gyro)
+    quant = opt.sigma_quant if opt.sigma_quant is not None else drive.calib.m_per_count / np.sqrt(12.0)
+    noise = P.StepNoise(sigma_dist=opt.sigma_dist, sigma_lat=opt.sigma_lat, sigma_quant=quant,
+                        sigma_gyro=opt.sigma_gyro)
     pre = P.preintegrate(steps.d, steps.dtheta_raw, steps.dt, steps.bias, kf, noise=noise)
     K = len(pre)
     stamps = steps.stamps[kf]
@@ -164,6 +176,7 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
         init.V = se2.rotate(-init.X[:, 2], vw)
 
     still = _still_intervals(steps.still, kf)
+    robust = opt.robust if opt.robust != "none" else None
     groups = []
     idx = np.arange(K)
     T_gw_c = T_gw.copy()
@@ -184,15 +197,16 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
             si = np.flatnonzero(still)
             T = pre.duration[si]
             rate = np.add.reduceat(steps.dtheta_raw, kf[:-1])[si] / np.maximum(T, 1e-9)  # gyro = bias at rest
+            # a standstill is a measurement that can be wrong (a missed slide): robust, like the slip prior
             groups.append(_group("zero_rate", 1, si, partial(_prior_fn, block="B"),
-                                 (np.sqrt(np.maximum(T, 1e-9)) / opt.sigma_gyro)[:, None, None], None, opt,
+                                 (np.sqrt(np.maximum(T, 1e-9)) / opt.sigma_gyro)[:, None, None], robust, opt,
                                  target=rate[:, None]))
 
     # -- accelerometer / motion prior --------------------------------------------------------------
     acc = None
     if use_V:
         if opt.accel:
-            a = drive.imu.accel[:, :2]
+            a = steps.alignment.accel_gt            # gravity, tilt and axes removed, GT frame
             tg = (drive.imu.stamps - steps.stamps[0]).astype(float)
             ts = (steps.stamps - steps.stamps[0]).astype(float)
             f = np.column_stack([np.interp(ts, tg, a[:, 0]), np.interp(ts, tg, a[:, 1])])
@@ -214,8 +228,9 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
                                  _diag_sqrt_info(1, [opt.sigma_accel_bias0] * 2), None, opt, target=np.zeros((1, 2))))
         # non-holonomic: lateral velocity of the wheel point (= the slip state U_lat when there is one)
         if opt.nhc:
+            yaw_rate = steps.alignment.yaw_rate if steps.alignment is not None else drive.imu.yaw_rate
             w_kf = np.interp((stamps - drive.imu.stamps[0]).astype(float),
-                             (drive.imu.stamps - drive.imu.stamps[0]).astype(float), drive.imu.yaw_rate)
+                             (drive.imu.stamps - drive.imu.stamps[0]).astype(float), yaw_rate)
             groups.append(_group("nhc", 1, idx, partial(_nhc_fn, T_gw=T_gw_c, use_U=use_U),
                                  np.full((K, 1, 1), 1.0 / opt.sigma_nhc),
                                  None if use_U else (opt.robust if opt.robust != "none" else None), opt,
@@ -224,7 +239,7 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
             si = np.flatnonzero(still)
             zk = np.unique(np.concatenate([si, si + 1]))
             groups.append(_group("zero_velocity", 2, zk, partial(_prior_fn, block="V"),
-                                 _diag_sqrt_info(len(zk), [opt.sigma_zupt] * 2), None, opt,
+                                 _diag_sqrt_info(len(zk), [opt.sigma_zupt] * 2), robust, opt,
                                  target=np.zeros((len(zk), 2))))
 
     # -- slip ------------------------------------------------------------------------------------
@@ -253,7 +268,7 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
     # -- gauge: the first pose ------------------------------------------------------------------
     groups.append(_group("pose_prior", 3, [0], _pose_prior_fn, _diag_sqrt_info(1, [1e-6, 1e-6, 1e-7]), None, opt,
                          target=init.X[:1]))
-    return Model(drive, steps, opt, kf, stamps, pre, acc, Problem(layout, groups), init, red, still)
+    return Model(drive, steps, opt, kf, stamps, pre, acc, Problem(layout, groups), init, red, still, notes)
 
 
 # ----------------------------------------------------------------------------- factor functions

@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import sys
 import time
+from collections import deque
 from contextlib import contextmanager
 
 _quiet = False
 _open_line = False   # a stage label is printed and waits for its time on the same line
+_history = deque(maxlen=1000)   # (label, seconds) of the stages finished since the last take_history()
 
 
 def set_quiet(flag: bool):
@@ -36,8 +38,17 @@ def stage(label: str):
         _err(" failed" if _open_line else f"  {label} failed")   # the error message starts on its own line
         _open_line = False
         raise
-    _err(f" {time.perf_counter() - t0:.2f} s" if _open_line else f"  {label} done in {time.perf_counter() - t0:.2f} s")
+    dt = time.perf_counter() - t0
+    _history.append((label, dt))
+    _err(f" {dt:.2f} s" if _open_line else f"  {label} done in {dt:.2f} s")
     _open_line = False
+
+
+def take_history() -> list[tuple[str, float]]:
+    """The (label, seconds) of the stages finished since the last call (for run-time reports)."""
+    out = list(_history)
+    _history.clear()
+    return out
 
 
 class Bar:

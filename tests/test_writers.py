@@ -155,3 +155,57 @@ def test_gt_written_as_prediction_scores_zero_in_pyboreas(boreas_seq, tmp_path):
     err, lengths = calc_sequence_errors(Tg, poses, 4, 2)
     t, r, _, _ = get_stats(err, lengths)
     assert len(err) == 7718 and t < 1e-9 and r < 1e-9
+
+
+# -- the vectorised text formatting is byte-identical to Python's ------------------------------------
+def _text_of(chars):
+    return [bytes(r[r != 0]).decode() for r in chars]
+
+
+def test_g17_chars_equal_python_percent_17g():
+    from ogfg.writers import g17_chars
+    rng = np.random.default_rng(7)
+    p = 10.0 ** np.arange(-15, 50)
+    near = [p, -p]
+    lo, hi = p.copy(), p.copy()
+    for _ in range(4):                                     # ulps next to powers of ten
+        lo, hi = np.nextafter(lo, 0), np.nextafter(hi, np.inf)
+        near += [lo, hi]
+    v = np.concatenate(near + [
+        rng.normal(0, 3000, 20000), rng.uniform(-1, 1, 20000), np.sin(rng.uniform(-1e-6, 1e-6, 5000)),
+        10.0 ** rng.uniform(-330, 308, 20000) * rng.choice([-1, 1], 20000),
+        rng.integers(-10**18, 10**18, 20000).astype(float),                   # 18-19 digits: rounding
+        rng.integers(-10**9, 10**9, 20000) / 1024.0,                          # exact binary fractions, ties
+        [0.0, -0.0, np.nan, np.inf, -np.inf, 5e-324, 2.2250738585072014e-308, 1.7976931348623157e308,
+         0.1, 0.5, 2.5, 0.30000000000000004, 1e16, 1e17, 9.999999999999999e-5, 1e-4, 1e-5]])
+    assert _text_of(g17_chars(v)) == ["%.17g" % x for x in v.tolist()]
+    assert g17_chars(np.array([])).shape[0] == 0
+
+
+def test_integer_and_decimal_seconds_text():
+    from ogfg.writers import int_chars, seconds_chars
+    rng = np.random.default_rng(8)
+    iv = np.r_[rng.integers(-2**62, 2**62, 5000), 0, 1, -1, 9, 10, 99, 100, 2**63 - 1, -(2**63 - 1)]
+    assert _text_of(int_chars(iv)) == [str(x) for x in iv.tolist()]
+    ns = np.r_[rng.integers(-10**18, 9 * 10**18, 5000), 0, -1, -500_000_000, 999_999_999, 1_000_000_000]
+    expect = [("-" if x < 0 else "") + f"{abs(x) // 10**9}.{abs(x) % 10**9:09d}" for x in ns.tolist()]
+    assert _text_of(seconds_chars(ns)) == expect
+
+
+def test_written_files_equal_python_formatting_byte_for_byte(tmp_path):
+    tr = _traj(n=3000, odd_ns=True)
+    tr.poses[5] = [0.0, -0.0, 0.0]                     # zeros and a negative zero
+    tr.poses[6, :2] = [1e-7, -123456.0]
+    th = tr.theta
+
+    def ref(first, vals):                               # the former writer: "%.17g" per value
+        return "".join(f"{c} " + " ".join("%.17g" % x for x in row) + "\n" for c, row in zip(first, vals.tolist()))
+    sec = [f"{s // 10**9}.{s % 10**9:09d}" for s in tr.stamps.tolist()]
+    tum = np.column_stack([tr.xy, np.zeros((len(tr), 3)), np.sin(0.5 * th), np.cos(0.5 * th)])
+    assert write_tum(tmp_path / "t.txt", tr).read_text() == "# timestamp tx ty tz qx qy qz qw\n" + ref(sec, tum)
+    M = leaderboard_matrices(tr)[:, :3, :].reshape(-1, 12)
+    us = [str(s) for s in ((tr.stamps + 500) // 1000).tolist()]
+    assert write_leaderboard(tmp_path / "l.txt", tr).read_text() == ref(us, M)
+    K = tr.matrices4()[:, :3, :].reshape(-1, 12)
+    text = write_kitti(tmp_path / "k.txt", tr).read_text()
+    assert text == "".join(" ".join("%.17g" % x for x in row) + "\n" for row in K.tolist())

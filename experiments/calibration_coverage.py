@@ -1,0 +1,200 @@
+"""How honest are the calibration's reported standard deviations? Coverage over many seeds.
+
+For ``--seeds`` seeds of realistic nominal drives on both route kinds (procedural suburbs and the
+replay of the real Boreas route in ``../shared``), calibrate and compare every parameter's true
+error with its reported std: the fraction of seeds with |error| <= 2 std (target >= 90 %) and the
+ratio of the mean reported std to the RMS error (~1 is ideal: < 1 optimistic, >> 1 useless).
+
+* **velocity method** (``ogfg.calibration.calibrate``, GT velocities with ``APPLANIX_GT_NOISE``):
+  "before" = the old std (fixed 20 s blocks, no small-sample factor), "after" = the default now;
+* **position method** (``ogfg.calibration_positions.calibrate_positions``): the same drives with
+  their GT replaced by 1 Hz fixes of the GT origin with 1 m white noise (a plain GNSS receiver).
+
+Truth: the wheel pose from the simulator; the scale is the drive's **effective** one, the true
+ground distance of the wheel along its axis over the calibration's moving windows divided by their
+encoder counts (= the simulator's m_per_count on a drive without tyre growth or slip; with a
+speed-dependent radius it is the scale at the drive's own speeds, what OG needs).
+
+    python experiments/calibration_coverage.py [--quick] [--seeds N] [--out DIR]
+
+writes ``calibration_coverage.md`` and ``calibration_coverage.csv`` (per parameter and variant) and
+``calibration_coverage_runs.csv`` (per drive) to ``experiments/results/``.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from _tables import md_table, write_csv
+from ogfg.calibration import calibrate, calibration_samples, window_mean
+from ogfg.calibration_positions import calibrate_positions
+from ogfg.drive import BOREAS_M_PER_COUNT, Calibration, GroundTruth
+from ogfg.sim import APPLANIX_GT_NOISE, simulate
+from ogfg.trajectory import Trajectory
+
+OUT = Path(__file__).resolve().parent / "results"
+REAL_ROUTE = Path(__file__).resolve().parents[2] / "shared" / "data" / "boreas" / "boreas-2021-09-02-11-42"
+PARAMS = ("scale", "x", "y", "yaw")
+UNITS = {"scale": "%", "x": "cm", "y": "cm", "yaw": "deg"}
+
+
+def realistic_overrides() -> dict:
+    """Simulator options of a realistic nominal drive: ``ogfg.sim``'s realistic preset when it has
+    one, else Applanix-class GT velocity noise on top of the defaults."""
+    import ogfg.sim as S
+    preset = getattr(S, "REALISTIC", None)
+    if isinstance(preset, dict):
+        return dict(preset)
+    return {"gt_noise": APPLANIX_GT_NOISE}
+
+
+def routes(quick: bool) -> list[str]:
+    out = ["suburbs"]
+    if (REAL_ROUTE / "applanix" / "radar_poses.csv").is_file():
+        out.append(f"boreas:{REAL_ROUTE}")
+    return out
+
+
+def effective_scale(res, samples) -> float:
+    """True ground distance along the wheel axis / encoder counts over the calibration windows."""
+    tr = res.drive.truth
+    ground = window_mean(tr["stamps"], tr["wheel_ground_speed"], samples.lo, samples.hi) * (samples.hi - samples.lo) * 1e-9
+    counts = samples.count_rate * (samples.hi - samples.lo) * 1e-9
+    return float(np.sum(ground) / np.sum(counts))
+
+
+def position_only(res, sigma_m=1.0, rate_hz=1.0, seed=0):
+    d = res.drive
+    g = d.gt.trajectory
+    idx = np.arange(0, len(g), int(round(200 / rate_hz)))
+    xy = g.xy[idx] + sigma_m * np.random.default_rng(seed).standard_normal((len(idx), 2))
+    gt = GroundTruth(Trajectory(g.stamps[idx], np.column_stack([xy, np.zeros(len(idx))]), frame="gps", world="enu"))
+    return dataclasses.replace(d, gt=gt, gt_radar=None, meta={**d.meta, "gt_position_only": True})
+
+
+def _wheel_frame(xy, yaw):
+    """The GT origin in the wheel frame (what positions observe)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return -np.array([c * xy[0] + s * xy[1], -s * xy[0] + c * xy[1]])
+
+
+def velocity_rows(res, route_kind, seed):
+    """Errors and std of the velocity calibration, 'before' and 'after' the std fix."""
+    d = res.drive
+    truth = res.truth.calib
+    rows = []
+    cr = calibrate([d], time_offsets=False)
+    s = calibration_samples(d, cr.window_s, cr.min_speed)
+    m_eff = effective_scale(res, s)
+    c = cr.calibration
+    err = {"scale": 100 * (c.m_per_count / m_eff - 1),
+           "x": 100 * (c.T_gt_wheel[0] - truth.T_gt_wheel[0]), "y": 100 * (c.T_gt_wheel[1] - truth.T_gt_wheel[1]),
+           "yaw": float(np.degrees(c.T_gt_wheel[2] - truth.T_gt_wheel[2]))}
+    conv = {"scale": 100 / c.m_per_count, "x": 100, "y": 100, "yaw": np.degrees(1)}
+    key = {"scale": "m_per_count", "x": "x", "y": "y", "yaw": "yaw"}
+    before = calibrate([d], time_offsets=False, block_s=20.0)
+    k_before = getattr(before, "std_inflation", 1.0)
+    for variant, std, k in (("after", cr.std, 1.0), ("before", before.std, k_before)):
+        row = {"method": "velocity", "variant": variant, "route": route_kind, "seed": seed,
+               "true scale vs simulator m_per_count [%]": 100 * (m_eff / truth.m_per_count - 1),
+               "std method": (cr if variant == "after" else before).std_method}
+        for p in PARAMS:
+            row[f"{p} error"] = err[p]
+            row[f"{p} std"] = std[key[p]] / k * conv[p]
+        rows.append(row)
+    return rows
+
+
+def position_rows(res, route_kind, seed, sigma_m=1.0):
+    d = position_only(res, sigma_m, 1.0, seed)
+    truth = res.truth.calib
+    init = Calibration(BOREAS_M_PER_COUNT, (0.0, 0.0, truth.T_gt_wheel[2]))
+    cr = calibrate_positions([d], initial=init)
+    c = cr.calibration
+    tr = res.drive.truth
+    dist = np.sum(0.5 * (tr["wheel_ground_speed"][1:] + tr["wheel_ground_speed"][:-1]) * np.diff(tr["stamps"]) * 1e-9)
+    m_eff = float(dist / (d.encoder.counts[-1] - d.encoder.counts[0]))
+    e_w = 100 * (_wheel_frame(c.T_gt_wheel[:2], c.T_gt_wheel[2]) - _wheel_frame(truth.T_gt_wheel[:2], truth.T_gt_wheel[2]))
+    yaw = c.T_gt_wheel[2]
+    sx, sy = cr.std["x"], cr.std["y"]
+    s_w = 100 * np.sqrt([(np.cos(yaw) * sx) ** 2 + (np.sin(yaw) * sy) ** 2, (np.sin(yaw) * sx) ** 2 + (np.cos(yaw) * sy) ** 2])
+    row = {"method": f"positions ({sigma_m:g} m fixes)", "variant": "after", "route": route_kind, "seed": seed,
+           "true scale vs simulator m_per_count [%]": 100 * (m_eff / truth.m_per_count - 1), "std method": cr.std_method,
+           "scale error": 100 * (c.m_per_count / m_eff - 1), "scale std": 100 * cr.std["m_per_count"] / c.m_per_count,
+           "x error": e_w[0], "x std": s_w[0], "y error": e_w[1], "y std": s_w[1]}
+    return [row]
+
+
+def coverage(rows, method, variant):
+    sel = [r for r in rows if r["method"] == method and r["variant"] == variant]
+    out = []
+    for p in PARAMS:
+        if f"{p} error" not in sel[0]:
+            continue
+        e = np.array([r[f"{p} error"] for r in sel])
+        s = np.array([r[f"{p} std"] for r in sel])
+        rms = float(np.sqrt(np.mean(e ** 2)))
+        out.append({"method": method, "std": variant, "parameter": p if method == "velocity" or p == "scale"
+                    else f"{p} (wheel frame: {'forward' if p == 'x' else 'lateral'})", "unit": UNITS[p],
+                    "drives": len(sel), "mean error": float(np.mean(e)), "RMS error": rms,
+                    "mean reported std": float(np.mean(s)), "mean std / RMS error": float(np.mean(s)) / rms,
+                    "within 2 std [%]": 100 * float(np.mean(np.abs(e) <= 2 * s)),
+                    "max |error| / std": float(np.max(np.abs(e) / s))})
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="3 short drives per route (a smoke run)")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds per route kind (default 24; --quick 3)")
+    ap.add_argument("--duration", type=float, default=None, help="drive length [s] (default 600; --quick 240)")
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    n = args.seeds or (3 if args.quick else 24)
+    dur = args.duration or (240.0 if args.quick else 600.0)
+    over = realistic_overrides()
+    rows = []
+    for route in routes(args.quick):
+        kind = "suburbs" if route == "suburbs" else "real-route replay"
+        for k in range(n):                               # a loop per simulated drive
+            seed = 7000 + k
+            res = simulate("nominal", route, seed, duration_s=dur, **over)
+            rows += velocity_rows(res, kind, seed)
+            rows += position_rows(res, kind, seed)
+            print(f"{kind} seed {seed}: " + ", ".join(
+                f"{r['method']}/{r['variant']} scale {r['scale error']:+.4f}+-{r['scale std']:.4f} %" for r in rows[-3:]),
+                flush=True)
+    table = []
+    for method, variant in (("velocity", "before"), ("velocity", "after"), (rows[-1]["method"], "after")):
+        table += coverage(rows, method, variant)
+    print(md_table(table))
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_csv(args.out / "calibration_coverage.csv", table)
+    write_csv(args.out / "calibration_coverage_runs.csv", rows)
+    cols = ["method", "std", "parameter", "unit", "drives", "mean error", "RMS error", "mean reported std",
+            "mean std / RMS error", "within 2 std [%]", "max |error| / std"]
+    text = f"""# Calibration uncertainty: coverage of the reported std
+
+Generated by `python experiments/calibration_coverage.py{' --quick' if args.quick else ''}` in
+{time.perf_counter() - t0:.0f} s: {n} seeds x {len(routes(args.quick))} route kind(s) ({', '.join(sorted({r['route'] for r in rows}))}),
+nominal drives of {dur:.0f} s, simulator options `{ {k: type(v).__name__ for k, v in over.items()} }`.
+Velocity method: `ogfg.calibration.calibrate` defaults (cauchy, 0.2 s windows, block bootstrap), from
+the Boreas defaults. Position method: the same drives with 1 Hz fixes of 1 m white noise,
+`ogfg.calibration_positions.calibrate_positions` defaults (lever arm compared in the wheel frame:
+the yaw is not observable from positions and held at the truth).
+
+{md_table(table, cols)}
+
+"within 2 std" should be >= 90 % (95 % for Gaussian errors); "mean std / RMS error" ~1 is ideal.
+"""
+    (args.out / "calibration_coverage.md").write_text(text)
+    print(f"wrote {args.out / 'calibration_coverage.md'} in {time.perf_counter() - t0:.1f} s")
+
+
+if __name__ == "__main__":
+    main()

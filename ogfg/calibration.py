@@ -62,7 +62,9 @@ from .errors import InputError
 PARAM_NAMES = ("m_per_count", "x", "y", "yaw")
 X_SCALE = (0.01, 0.1, 0.1, 0.01)     # typical changes: relative scale, metres, metres, radians
 MIN_WINDOWS = 20           # fewer moving windows than this in all drives together: InputError
-MIN_BOOT_BLOCKS = 10
+MIN_BOOT_BLOCKS = 10         # fewer: a warning
+MIN_BOOT_BLOCKS_ANY = 5      # fewer: formal std (with a warning)
+MAX_LAG_WINDOWS = 3000       # autocorrelation lags looked at by block_length (600 s of 0.2 s windows)
 TIME_OFFSET_WARN_S = 0.020
 
 
@@ -212,13 +214,17 @@ class CalibrationResult:
     initial: Calibration | None = None
     warnings: list = field(default_factory=list)
     lever_sign: float = 1.0
+    std_inflation: float = 1.0     # small-sample factor of honest_std (1: formal std)
+    block_s: float | None = None   # bootstrap block length used [s]
+    correlation_s: float | None = None   # residual correlation length block_length found [s]
 
     def fit_dict(self) -> dict:
         """What ``save_result`` writes under ``fit:`` besides the calibration itself."""
         return {"residual_rms_mps": self.residual_rms, "residual_rms_lateral_mps": self.residual_rms_lateral,
                 "n_windows": self.n_windows, "window_s": self.window_s, "min_speed_mps": self.min_speed,
                 "loss": self.loss, "f_scale_mps": self.f_scale, "inlier_fraction": self.inlier_fraction,
-                "std_method": self.std_method, "std_formal": self.std_formal,
+                "std_method": self.std_method, "std_formal": self.std_formal, "std_inflation": self.std_inflation,
+                "bootstrap_block_s": self.block_s, "residual_correlation_s": self.correlation_s,
                 "sequences": list(self.sequences), "n_windows_per_sequence": dict(self.n_windows_per_drive),
                 "time_offsets_s": {k: v["offset_s"] for k, v in self.time_offsets.items()},
                 "initial": self.initial.to_dict() if self.initial is not None else None,
@@ -278,6 +284,59 @@ def block_ids(s: CalibrationSamples, block_s: float) -> np.ndarray:
     return out
 
 
+def window_scores(params, s: CalibrationSamples, loss: str, f_scale: float, lever_sign: float = 1.0) -> np.ndarray:
+    """Per-window contributions ``J_i^T W_i r_i`` (N, 4) to the gradient of the robust cost (they
+    sum to zero at the solution); their time correlation is what the block bootstrap must keep."""
+    r = residuals(params, s, lever_sign)
+    J = jacobian(params, s, lever_sign)
+    g = J * (_robust_weights(r, loss, f_scale) * r)[:, None]
+    return g.reshape(-1, 2, 4).sum(axis=1)
+
+
+def block_length(s: CalibrationSamples, scores: np.ndarray, window_s: float, min_s: float = 20.0,
+                 max_variance_bias: float = 0.1) -> tuple[float, float]:
+    """Bootstrap block length [s] from the autocorrelation of the window ``scores`` (N, P).
+
+    Non-overlapping blocks of b windows drop the covariances between blocks: the bootstrap
+    variance of a sum is low by ``2 sum_k k rho_k / (b (1 + 2 sum_k rho_k))`` (rho_k: the
+    autocorrelation at lag k windows, summed up to Sokal's window M >= 5 (1 + 2 sum rho)). b is
+    chosen so that this is at most ``max_variance_bias`` (10 %: ~5 % on the std) for every score
+    component, and at least ``min_s``. The autocorrelation is computed per drive on the regular
+    window grid (stationary windows are gaps: only pairs of moving windows count), by FFT.
+    Returns (block length [s], the worst component's correlation length ``2 sum k rho_k /
+    (1 + 2 sum rho_k)`` in s)."""
+    w = int(round(window_s * 1e9))
+    cxx = np.zeros((MAX_LAG_WINDOWS, scores.shape[1]))
+    cvv = np.zeros(MAX_LAG_WINDOWS)
+    for q in np.unique(s.sequence):                       # a loop per drive
+        m = s.sequence == q
+        idx = (s.lo[m] - s.lo[m].min()) // w
+        M = int(idx.max()) + 1
+        x = np.zeros((M, scores.shape[1]))
+        x[idx] = scores[m] - scores[m].mean(axis=0)
+        v = np.zeros(M)
+        v[idx] = 1.0
+        n = 1 << int(np.ceil(np.log2(2 * M)))
+        X, V = np.fft.rfft(x, n, axis=0), np.fft.rfft(v, n)
+        L = min(M, MAX_LAG_WINDOWS)
+        cxx[:L] += np.fft.irfft(X * X.conj(), n, axis=0)[:L]
+        cvv[:L] += np.fft.irfft(V * V.conj(), n)[:L]
+    ok = np.rint(cvv) >= 50                                # lags with enough pairs
+    lags = int(np.argmin(ok)) if not ok.all() else len(ok)
+    rho = cxx[:lags] / np.maximum(np.rint(cvv[:lags]), 1)[:, None]
+    rho = rho / rho[0]
+    worst = 0.0
+    for j in range(rho.shape[1]):                          # a loop per parameter
+        tau = 1 + 2 * np.cumsum(rho[1:, j])
+        k = np.arange(1, len(tau) + 1)
+        stop = np.flatnonzero(k >= 5 * tau)
+        Mj = int(stop[0]) + 1 if len(stop) else len(tau)
+        long_run = max(1 + 2 * rho[1:Mj + 1, j].sum(), 1e-3)
+        worst = max(worst, max(2 * float(np.sum(k[:Mj] * rho[1:Mj + 1, j])), 0.0) / long_run)
+    corr_s = worst * window_s
+    return max(min_s, corr_s / max_variance_bias), corr_s
+
+
 def bootstrap_replicates(s: CalibrationSamples, x: np.ndarray, blocks: np.ndarray, loss: str, f_scale: float,
                          n_boot: int = 100, seed: int = 0, lever_sign: float = 1.0, iterations: int = 8) -> np.ndarray:
     """Block-bootstrap replicates ``(n_boot, 4)`` of the fit: each replicate draws as many blocks as
@@ -320,7 +379,7 @@ def honest_std(replicates: np.ndarray, n_blocks: int) -> tuple[np.ndarray, float
 
 def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s: float = 0.2,
               min_speed: float = 1.0, loss: str = "cauchy", f_scale: float = 0.05,
-              std_method: str = "bootstrap", n_boot: int = 100, block_s: float = 20.0, seed: int = 0,
+              std_method: str = "bootstrap", n_boot: int = 100, block_s: float | str = "auto", seed: int = 0,
               time_offsets: bool = True, lever_sign: float = 1.0) -> CalibrationResult:
     """Least-squares wheel calibration over one or many drives (see the module docstring).
 
@@ -375,16 +434,35 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
 
     method = "formal"
     std = dict(std_formal)
+    inflation, corr_s, used_block = 1.0, None, None
     if std_method == "bootstrap":
-        blocks = block_ids(s, block_s)
+        used_block = block_s
+        if block_s == "auto":
+            used_block, corr_s = block_length(s, window_scores(sol.x, s, loss, f_scale, lever_sign), window_s)
+            span = max(float(np.ptp(s.stamps[s.sequence == q])) * 1e-9 for q in np.unique(s.sequence))
+            total = sum(float(np.ptp(s.stamps[s.sequence == q])) * 1e-9 for q in np.unique(s.sequence))
+            cap = max(total / MIN_BOOT_BLOCKS, 20.0)
+            if used_block > cap:
+                used_block = min(cap, span)
+                if corr_s / used_block > 0.25:
+                    warnings.append(f"the residuals are correlated over ~{corr_s:.0f} s: blocks of {used_block:.0f} s "
+                                    f"(for {MIN_BOOT_BLOCKS} blocks) miss ~{100 * corr_s / used_block:.0f} % of the "
+                                    "variance, the std may be optimistic (calibrate on longer or more drives)")
+        blocks = block_ids(s, used_block)
         nb = int(blocks.max()) + 1
-        if nb < MIN_BOOT_BLOCKS:
-            warnings.append(f"only {nb} blocks of {block_s} s: no block bootstrap, the std are the formal "
+        if nb < MIN_BOOT_BLOCKS_ANY:
+            warnings.append(f"only {nb} blocks of {used_block:.0f} s: no block bootstrap, the std are the formal "
                             "ones (optimistic for time-correlated errors)")
         else:
             reps = bootstrap_replicates(s, sol.x, blocks, loss, f_scale, n_boot, seed, lever_sign)
-            std = {k: float(v) for k, v in zip(PARAM_NAMES, np.std(reps, axis=0, ddof=1))}
-            method = f"block bootstrap ({n_boot} replicates, {nb} blocks of {block_s:g} s)"
+            sd, inflation = honest_std(reps, nb)
+            std = {k: float(v) for k, v in zip(PARAM_NAMES, sd)}
+            method = (f"block bootstrap ({n_boot} replicates, {nb} blocks of {used_block:.0f} s"
+                      + (f" from the residual correlation of {corr_s:.1f} s" if corr_s is not None else "")
+                      + f"; x{inflation:.3f} for {nb} blocks)")
+            if nb < MIN_BOOT_BLOCKS:
+                warnings.append(f"only {nb} blocks of {used_block:.0f} s: the std rests on few independent blocks "
+                                f"(inflated x{inflation:.2f})")
 
     inlier = np.all(np.abs(r) < 3 * f_scale, axis=1)
     offsets = {}
@@ -407,7 +485,8 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
                             f"{window_s} s, loss {loss}, residual rms {rms:.4f} m/s, std: {method}")
     return CalibrationResult(cal, std, rms, float(np.sqrt(np.mean(lat ** 2))), len(s), float(sol.cost),
                              std_formal, method, loss, f_scale, window_s, min_speed, names, per_drive, offsets,
-                             inl, init, warnings, lever_sign)
+                             inl, init, warnings, lever_sign, inflation,
+                             None if used_block is None else float(used_block), corr_s)
 
 
 def save_result(result: CalibrationResult, path) -> Path:

@@ -182,16 +182,19 @@ def cmd_calibrate(args):
     # Boreas folders start from the Boreas defaults (never the folder's own file: for simulated
     # folders that is the truth); bags from what the reader makes of the bag options
     reader_calib = init or (Calibration(notes="Boreas defaults (ogfg.drive)") if boreas else None)
-    drives = []
+    drives, notes = [], []
     for seq in args.seq_dirs:
         with progress.stage(f"reading {seq}"):
             d = open_drive(seq, calib=reader_calib, **_bag_options(args))
-        for w in d.meta.get("warnings", []):
-            print(f"warning: {seq}: {w}", file=sys.stderr)
         if d.gt is None:
+            why = "; ".join(w.split(": ", 1)[-1] for w in d.meta.get("warnings", []) if "ground truth" in w)
             raise InputError(f"{seq}: no ground truth to calibrate against"
+                             + (f" ({why})" if why else "")
                              + ("" if boreas else " (give the GT topic: --gt-topic, Odometry / PoseStamped / NavSatFix)"))
+        notes += [f"{seq}: {w}" for w in d.meta.get("warnings", [])]
         drives.append(d)
+    for w in notes:                                   # the readers' warnings reach the user
+        print(f"warning: {w}", file=sys.stderr)
     no_vel = [d.sequence for d in drives if d.gt.body_velocity is None or d.gt.yaw_rate is None]
     method = args.method if args.method != "auto" else ("positions" if no_vel else "velocity")
     if method == "velocity" and no_vel:

@@ -65,17 +65,63 @@ def reference_and_estimate(drive: Drive, est_wheel: Trajectory) -> tuple[Traject
     return ref, est, frame
 
 
-def write_outputs(drive: Drive, est_wheel: Trajectory, out_dir, label: str = "og",
-                  extra_metrics: dict | None = None, plots: bool = True) -> Outputs:
-    """Write leaderboard/TUM files, metrics.json and plots for one estimate."""
+METRIC_KEYS = ("t_err_percent", "r_err_deg_per_100m", "ate_rmse_m", "t_err_per_length", "r_err_per_length",
+               "position_only", "evaluated_frame", "n_poses", "path_length_m")
+
+
+def evaluate(drive: Drive, est_wheel: Trajectory) -> tuple[Trajectory | None, Trajectory, str, dict | None]:
+    """The one way every estimate of a drive is scored (OG and smoothed alike): the Boreas SE(2)
+    KITTI metric and ATE on :func:`reference_and_estimate`'s pair, or, when the GT has positions
+    only, translation error and ATE after a least-squares fit of all positions. Returns
+    (reference, aligned estimate, frame, metrics dict or None without GT)."""
     from . import metrics as M
+    ref, est, frame = reference_and_estimate(drive, est_wheel)
+    if ref is None:
+        return ref, est, frame, None
+    if drive.meta.get("gt_position_only"):
+        md = M.position_metrics(ref, est).to_dict()
+        md.update({"position_only": True, "alignment": "least-squares SE(2) fit of all positions",
+                   "note": "GT has positions only: translation error and ATE; no rotation error"})
+    else:
+        md = M.odometry_metrics(ref, est).to_dict()
+    md.update({"evaluated_frame": frame, "n_poses": len(ref)})
+    return ref, est, frame, md
+
+
+def read_checked(path, gyro_scale=None, imu_time_offset_s=None, encoder_time_offset_s=None, **reader_options):
+    """Read a recording (:func:`ogfg.readers.open_drive`), apply the user's corrections and check the
+    gyro scale and the sensor clocks against GT (:mod:`ogfg.checks`: refuses what would give garbage).
+    Returns (drive, measured values, warnings)."""
+    from . import checks
+    from .readers import open_drive
+    drive = open_drive(path, **reader_options)
+    drive = checks.apply_corrections(drive, gyro_scale, imu_time_offset_s, encoder_time_offset_s)
+    values, warnings = checks.check_drive(drive)
+    return drive, values, warnings
+
+
+def drive_warnings(drive: Drive) -> list[str]:
+    """What the reader noticed or repaired (``meta['warnings']``, ``meta['repairs']``), as report lines."""
+    return [str(w) for w in drive.meta.get("warnings") or []] + \
+        [f"repaired: {r}" for r in drive.meta.get("repairs") or []]
+
+
+def write_outputs(drive: Drive, est_wheel: Trajectory, out_dir, label: str = "og",
+                  extra_metrics: dict | None = None, plots: bool = True, warnings=(), evaluated=None) -> Outputs:
+    """Write leaderboard/TUM files, metrics.json and plots for one estimate. ``warnings`` (checks,
+    estimator) join the reader's in ``Outputs.warnings`` and ``metrics.json``; ``evaluated``: the
+    result of :func:`evaluate` for this estimate when the caller already has it."""
     from . import writers as W
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     res = Outputs(out)
+    res.warnings += drive_warnings(drive) + list(warnings)
     seq = drive.sequence
-    ref, est, frame = reference_and_estimate(drive, est_wheel)
+    if evaluated is None:
+        with progress.stage("metrics"):
+            evaluated = evaluate(drive, est_wheel)
+    ref, est, frame, md = evaluated
 
     # Leaderboard file: one row per radar stamp, radar frame, T_k_0.
     if drive.calib.T_gt_radar is not None and (drive.gt_radar is not None or drive.output_stamps is not None):
@@ -95,17 +141,10 @@ def write_outputs(drive: Drive, est_wheel: Trajectory, out_dir, label: str = "og
     res.files["tum"] = W.write_tum(out / f"{seq}_tum.txt", est_tum)
 
     if ref is not None:
-        with progress.stage("metrics"):
-            if drive.meta.get("gt_position_only"):
-                md = M.position_metrics(ref, est).to_dict()
-                md.update({"position_only": True, "alignment": "least-squares SE(2) fit of all positions",
-                           "note": "GT has positions only: translation error and ATE; no rotation error"})
-            else:
-                md = M.odometry_metrics(ref, est).to_dict()
-        md.update({"sequence": seq, "estimator": label, "evaluated_frame": frame,
-                   "n_poses": len(ref)})
+        md.update({"sequence": seq, "estimator": label})
         if extra_metrics:
             md.update(extra_metrics)
+        md["warnings"] = list(res.warnings)
         res.metrics = md
         (out / "metrics.json").write_text(json.dumps(md, indent=2, default=_json_default) + "\n")
         res.files["metrics"] = out / "metrics.json"

@@ -42,6 +42,7 @@ import numpy as np
 
 from factors import se2
 
+from ..checks import lag_s
 from ..drive import Calibration, Drive, EncoderData, GroundTruth, ImuData
 from ..og import check_coverage
 from .boreas_poses import (PoseFile, inverse_se3, matrix_from_planar, planar_extrinsic,
@@ -318,35 +319,6 @@ def _gt_wheel_velocity(gt: GroundTruth, calib: Calibration, stamps: np.ndarray):
     return se2.rotate(-yaw, vw)
 
 
-def _lag_s(a, b, dt, max_lag_s=30.0, min_corr=0.8) -> float | None:
-    """Lag tau (s) maximising the Pearson correlation of b(t) with a(t - tau) over the overlap, both
-    sampled every ``dt`` s (sums by FFT and cumulative sums, vectorised over lags); None unless the
-    peak correlation exceeds ``min_corr`` (flat or unrelated signals)."""
-    a = np.asarray(a, float) - np.mean(a)
-    b = np.asarray(b, float) - np.mean(b)
-    n = len(a)
-    k = int(min(max_lag_s, 0.25 * n * dt) / dt)
-    if n < 10 or np.std(a) == 0 or np.std(b) == 0:
-        return None
-    nfft = 1 << int(np.ceil(np.log2(2 * n)))
-    xc = np.fft.irfft(np.fft.rfft(b, nfft) * np.conj(np.fft.rfft(a, nfft)), nfft)
-    m = np.arange(-k, k + 1)
-    s_ab = xc[m % nfft]                          # sum_i a[i] b[i + m] over the overlap
-    L = n - np.abs(m)
-    ca, cb = np.concatenate([[0], np.cumsum(a)]), np.concatenate([[0], np.cumsum(b)])
-    ca2, cb2 = np.concatenate([[0], np.cumsum(a * a)]), np.concatenate([[0], np.cumsum(b * b)])
-    a0, a1 = np.maximum(-m, 0), n - np.maximum(m, 0)       # a[i] with i in [a0, a1), b[i + m]
-    b0, b1 = a0 + m, a1 + m
-    sa, sb = ca[a1] - ca[a0], cb[b1] - cb[b0]
-    va = (ca2[a1] - ca2[a0]) - sa * sa / L
-    vb = (cb2[b1] - cb2[b0]) - sb * sb / L
-    with np.errstate(invalid="ignore", divide="ignore"):
-        r = (s_ab - sa * sb / L) / np.sqrt(va * vb)
-    r = np.where(np.isfinite(r), r, -np.inf)
-    i = int(np.argmax(r))
-    return float(m[i] * dt) if r[i] > min_corr else None
-
-
 def _check_encoder_against_gt(enc: EncoderData, enc_table: Table, gt: GroundTruth, calib: Calibration,
                               meta: dict, notes: list):
     m = (enc.stamps >= gt.stamps[0]) & (enc.stamps <= gt.stamps[-1])
@@ -382,7 +354,7 @@ def _check_encoder_against_gt(enc: EncoderData, enc_table: Table, gt: GroundTrut
     g = np.arange(0.0, t[-1], dt)
     if len(g) > 200:
         d = np.interp(g, t, c) * calib.m_per_count
-        tau = _lag_s(np.gradient(d, dt), np.interp(g, t, vwh[:, 0]), dt)    # GT(t) ~ wheel(t - tau)
+        tau = lag_s(np.gradient(d, dt), np.interp(g, t, vwh[:, 0]), dt)    # GT(t) ~ wheel(t - tau)
         lag = None if tau is None else -tau + 0.0
         meta["encoder_gt_lag_s"] = lag
         if lag is not None and abs(lag) > 2 * dt:

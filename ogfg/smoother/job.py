@@ -69,17 +69,22 @@ def to_world_of_og(drive: Drive, og, gnss, velocity: bool = False):
 
 def run_smooth_on_folder(seq_dir, out_dir, options: SmootherOptions | None = None, calib=None, gyro="auto",
                          bias_params=None, plots=True, incremental=False, gnss_sigma=None, gnss_seed=0,
-                         gnss_velocity_sigma=None, **reader_options) -> tuple[Drive, SmootherResult, object]:
-    """The ``ogfg smooth`` job. Returns (drive, result, outputs)."""
-    from ..pipeline import reference_and_estimate, write_outputs
-    from ..readers import open_drive
+                         gnss_velocity_sigma=None, corrections=None, **reader_options
+                         ) -> tuple[Drive, SmootherResult, object]:
+    """The ``ogfg smooth`` job. OG and the smoothed estimate are scored by the same function on the
+    same reference (:func:`ogfg.pipeline.evaluate`); consistency warnings (smoothed worse than OG,
+    NEES far from its expectation) join the reader's and the checks' in the report.
+    ``corrections``: gyro_scale / imu_time_offset_s / encoder_time_offset_s (:mod:`ogfg.checks`).
+    Returns (drive, result, outputs)."""
+    from ..pipeline import METRIC_KEYS, evaluate, read_checked, write_outputs
     from . import outputs as O
 
     options = options or SmootherOptions()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with progress.stage(f"reading {seq_dir}"):
-        drive = open_drive(seq_dir, gyro=gyro, calib=calib, **reader_options)
+        drive, _, check_warnings = read_checked(seq_dir, **(corrections or {}), gyro=gyro, calib=calib,
+                                                **reader_options)
     with progress.stage("OG (start values and increments)"):
         og = run_og(drive, bias_params)
     from dataclasses import replace
@@ -97,23 +102,25 @@ def run_smooth_on_folder(seq_dir, out_dir, options: SmootherOptions | None = Non
         with progress.stage(f"batch smoothing ({options.robust})"):
             res = smooth(drive, options, og=og, covariances=True)
     extra = O.smoother_metrics(res, res.trajectory)
-    ref, est_og, _ = reference_and_estimate(drive, og.trajectory) if (drive.gt is not None) else (None, None, None)
-    if ref is not None:
-        from ..metrics import odometry_metrics
-        extra["og"] = {k: v for k, v in odometry_metrics(ref, est_og).to_dict().items()
-                       if k in ("t_err_percent", "r_err_deg_per_100m", "ate_rmse_m", "t_err_per_length")}
-    outputs = write_outputs(drive, res.trajectory, out, label="smoothed", extra_metrics=extra, plots=plots)
+    with progress.stage("metrics"):
+        ev_og = evaluate(drive, og.trajectory)
+        ev_sm = evaluate(drive, res.trajectory)
+    ref, est_og, _, og_m = ev_og
+    if og_m is not None:
+        extra["og"] = {k: og_m[k] for k in METRIC_KEYS if k in og_m}
+    consistency = O.consistency_warnings(res, ev_og, ev_sm, extra)
+    res.report.extend(consistency)
+    outputs = write_outputs(drive, res.trajectory, out, label="smoothed", extra_metrics=extra, plots=plots,
+                            warnings=check_warnings + og.warnings + consistency, evaluated=ev_sm)
     outputs.files.update(O.write_tables(res, out))
     if plots:
         from .. import plots as P
         if ref is not None:
-            _, est_sm, _ = reference_and_estimate(drive, res.trajectory)
+            est_sm = ev_sm[1]
             outputs.files["trajectory_png"] = P.plot_trajectories(
                 out / "trajectory.png", ref, {"OG": est_og, "smoothed": est_sm},
                 title=f"{drive.sequence}: OG vs smoothed vs ground truth")
             if outputs.metrics is not None:
-                og_m = dict(extra["og"])
-                og_m["r_err_per_length"] = odometry_metrics(ref, est_og).to_dict()["r_err_per_length"]
                 outputs.files["segments_png"] = P.plot_segment_errors(
                     out / "segment_errors.png", {"OG": og_m, "smoothed": outputs.metrics},
                     title=f"{drive.sequence}: KITTI-style segment errors")

@@ -108,8 +108,8 @@ def nees(result: SmootherResult) -> dict | None:
     first keyframe, where the smoother's prior fixes the pose); consistent covariances give a mean
     near 3 and ~95 % of the keyframes below chi2_3(0.95) = 7.81."""
     drive = result.model.drive
-    if drive.gt is None or result.covariances is None:
-        return None
+    if drive.gt is None or result.covariances is None or drive.meta.get("gt_position_only"):
+        return None             # position-only GT: its heading is from motion, not an independent pose
     L = result.model.problem.layout
     o = L.offset["X"]
     S = result.covariances[:, o:o + 3, o:o + 3]
@@ -129,6 +129,77 @@ def nees(result: SmootherResult) -> dict | None:
     return {"nees_mean": float(np.mean(val)), "nees_median": float(np.median(val)),
             "nees_fraction_below_95pct_gate": float(np.mean(val < gate)), "nees_expected": 3.0,
             "n_keyframes": int(m.sum())}
+
+
+NEES_HIGH = 9.0        # mean NEES above 3x its expectation (3): the covariances are overconfident
+NEES_LOW = 0.3         # below a tenth: uselessly conservative
+WORSE_THAN_OG = 1.02   # smoothed error above this x OG's (plus 0.005 % absolute) is reported
+
+
+def unflagged_rpe(result: SmootherResult, ref, est_og, est_sm) -> dict | None:
+    """Mean translation error of the relative motion over windows that touch no flagged interval,
+    OG vs smoothed, on the evaluation pair of :func:`ogfg.pipeline.evaluate` (both aligned to ``ref``).
+    Windows: 2 s; 20 s when the GT has positions only (GNSS noise)."""
+    if ref is None or len(ref) < 10:
+        return None
+    pos_only = bool(result.model.drive.meta.get("gt_position_only"))
+    W = int((20.0 if pos_only else 2.0) * 1e9)
+    st = ref.stamps
+    a = np.arange(len(st))
+    b = np.searchsorted(st, st + W)
+    ok = b < len(st)
+    a, b = a[ok], b[ok]
+    flags = result.slip_flags()
+    kf = result.model.stamps
+    csum = np.concatenate([[0], np.cumsum(flags)])
+    lo = np.clip(np.searchsorted(kf, st[a], side="right") - 1, 0, len(flags))
+    hi = np.clip(np.searchsorted(kf, st[b], side="left"), 0, len(flags))
+    clean = (csum[hi] - csum[np.minimum(lo, hi)]) == 0
+    if clean.sum() < 5:
+        return None
+    a, b = a[clean], b[clean]
+
+    def err(est):
+        if pos_only:
+            d_ref = ref.xy[b] - ref.xy[a]
+            d_est = est.xy[b] - est.xy[a]
+        else:
+            d_ref = se2.between(ref.poses[a], ref.poses[b])[:, :2]
+            d_est = se2.between(est.poses[a], est.poses[b])[:, :2]
+        return float(np.mean(np.linalg.norm(d_ref - d_est, axis=1)))
+    return {"window_s": W * 1e-9, "n_windows": int(len(a)), "og_m": err(est_og), "smoothed_m": err(est_sm)}
+
+
+def consistency_warnings(result: SmootherResult, ev_og, ev_sm, metrics: dict) -> list[str]:
+    """Report lines for a result that contradicts itself: smoothed worse than OG (overall, or on the
+    windows it did not flag as slipping, where it has no excuse), NEES far from its expectation.
+    ``ev_og`` / ``ev_sm``: :func:`ogfg.pipeline.evaluate` of OG and of the smoothed estimate.
+    Adds ``rpe_unflagged`` to ``metrics``."""
+    out = []
+    ref, est_og, _, m_og = ev_og
+    _, est_sm, _, m_sm = ev_sm
+    if m_og is not None and m_sm is not None:
+        a, b = m_og["t_err_percent"], m_sm["t_err_percent"]
+        if a is not None and b is not None and b > WORSE_THAN_OG * a + 0.005:
+            out.append(f"WARNING: the smoothed trajectory is worse than OG: translation error {b:.3f} % vs {a:.3f} % "
+                       "(the same metric on the same reference)")
+        r = unflagged_rpe(result, ref, est_og, est_sm)
+        if r is not None:
+            metrics["rpe_unflagged"] = r
+            if r["smoothed_m"] > 1.05 * r["og_m"] + 1e-4:
+                out.append(f"WARNING: on the {r['n_windows']} windows of {r['window_s']:g} s it did not flag as slipping, "
+                           f"the smoother's relative-motion error is {r['smoothed_m']:.3f} m vs OG's {r['og_m']:.3f} m: "
+                           "its model (noise levels, accelerometer, mounting) does not fit this vehicle")
+    n = metrics.get("nees")
+    if n is not None:
+        v = n["nees_mean"]
+        if v > NEES_HIGH:
+            out.append(f"WARNING: pose NEES mean {v:.1f} against 3 expected: the pose covariances are overconfident "
+                       f"by ~{v / 3:.0f}x (pose_covariance.csv understates the error)")
+        elif v < NEES_LOW:
+            out.append(f"note: pose NEES mean {v:.2f} against 3 expected: the pose covariances are conservative "
+                       f"(~{3 / max(v, 1e-9):.0f}x too large)")
+    return out
 
 
 def write_tables(result: SmootherResult, out_dir) -> dict:

@@ -1,0 +1,173 @@
+"""Sensor checks against ground truth, before anything is estimated: the gyro's scale and the encoder
+and IMU clocks. A gyro logged in deg/s gave 84 % with no warning; an IMU clock 0.5 s late gave 2.37 %
+instead of 0.86 % and thousands of slip flags. When GT is present these are measured, and the run
+is refused (``InputError`` with the measured value and the option that corrects it) or warned about:
+
+* **gyro scale** ``s``: least-squares slope (with intercept: the bias) of the gyro yaw rate on the GT
+  yaw rate over the samples where the vehicle turns (``|w_GT| > 0.05 rad/s``). Warn beyond
+  ``GYRO_SCALE_WARN`` (2 %), refuse beyond ``GYRO_SCALE_REFUSE`` (20 %: wrong units, e.g. deg/s gives
+  57.3, or a wrong axis);
+* **clocks**: the lag maximising the correlation of the gyro yaw rate with the GT yaw rate (IMU), and
+  of the wheel speed with the GT speed of the wheel point (encoder), on a 100 Hz grid (10 ms
+  resolution); positive = the sensor's stamps are late. Warn beyond ``CLOCK_WARN_S`` (20 ms), refuse
+  beyond ``CLOCK_REFUSE_S`` (0.1 s).
+
+:func:`apply_corrections` applies a gyro scale and clock offsets (the ``--gyro-scale``,
+``--imu-time-offset`` and ``--encoder-time-offset`` options); corrected inputs pass the checks. GT
+with positions only (GNSS fixes) has no yaw rate: then nothing is checked, and the report says so.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .drive import Drive
+from .errors import InputError
+
+GYRO_SCALE_WARN = 0.02
+GYRO_SCALE_REFUSE = 0.2
+CLOCK_WARN_S = 0.02
+CLOCK_REFUSE_S = 0.1
+TURNING = 0.05          # rad/s: samples used for the gyro scale
+GRID_S = 0.01           # s: grid of the clock cross-correlation
+MAX_LAG_S = 5.0
+
+
+def lag_s(a, b, dt, max_lag_s=30.0, min_corr=0.8) -> float | None:
+    """Lag tau (s) maximising the Pearson correlation of b(t) with a(t - tau) over the overlap, both
+    sampled every ``dt`` s (sums by FFT and cumulative sums, vectorised over lags); None unless the
+    peak correlation exceeds ``min_corr`` (flat or unrelated signals)."""
+    a = np.asarray(a, float) - np.mean(a)
+    b = np.asarray(b, float) - np.mean(b)
+    n = len(a)
+    k = int(min(max_lag_s, 0.25 * n * dt) / dt)
+    if n < 10 or np.std(a) == 0 or np.std(b) == 0:
+        return None
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    xc = np.fft.irfft(np.fft.rfft(b, nfft) * np.conj(np.fft.rfft(a, nfft)), nfft)
+    m = np.arange(-k, k + 1)
+    s_ab = xc[m % nfft]                          # sum_i a[i] b[i + m] over the overlap
+    L = n - np.abs(m)
+    ca, cb = np.concatenate([[0], np.cumsum(a)]), np.concatenate([[0], np.cumsum(b)])
+    ca2, cb2 = np.concatenate([[0], np.cumsum(a * a)]), np.concatenate([[0], np.cumsum(b * b)])
+    a0, a1 = np.maximum(-m, 0), n - np.maximum(m, 0)       # a[i] with i in [a0, a1), b[i + m]
+    b0, b1 = a0 + m, a1 + m
+    sa, sb = ca[a1] - ca[a0], cb[b1] - cb[b0]
+    va = (ca2[a1] - ca2[a0]) - sa * sa / L
+    vb = (cb2[b1] - cb2[b0]) - sb * sb / L
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (s_ab - sa * sb / L) / np.sqrt(va * vb)
+    r = np.where(np.isfinite(r), r, -np.inf)
+    i = int(np.argmax(r))
+    return float(m[i] * dt) if r[i] > min_corr else None
+
+
+def _gt_usable(drive: Drive) -> bool:
+    gt = drive.gt
+    return gt is not None and gt.yaw_rate is not None and gt.body_velocity is not None and len(gt.stamps) > 100
+
+
+def _grid(drive: Drive, *stamp_sets):
+    lo = max(int(s[0]) for s in stamp_sets)
+    hi = min(int(s[-1]) for s in stamp_sets)
+    return np.arange(lo, hi, int(GRID_S * 1e9), dtype=np.int64)
+
+
+def _at(stamps, values, q):
+    t0 = int(q[0])
+    return np.interp((q - t0).astype(float), (np.asarray(stamps, np.int64) - t0).astype(float), values)
+
+
+def gyro_scale(drive: Drive) -> float | None:
+    """Slope of the gyro yaw rate on the GT yaw rate while turning (None: too little turning)."""
+    if not _gt_usable(drive):
+        return None
+    g = _grid(drive, drive.imu.stamps, drive.gt.stamps)
+    if len(g) < 100:
+        return None
+    w_gt = _at(drive.gt.stamps, drive.gt.yaw_rate, g)
+    w = _at(drive.imu.stamps, drive.imu.yaw_rate, g)
+    turn = np.abs(w_gt) > TURNING
+    if turn.sum() < 100:
+        return None
+    A = np.column_stack([w_gt[turn], np.ones(int(turn.sum()))])
+    return float(np.linalg.lstsq(A, w[turn], rcond=None)[0][0])
+
+
+def imu_lag(drive: Drive) -> float | None:
+    """How late the IMU stamps are against the GT [s] (gyro yaw rate vs GT yaw rate)."""
+    if not _gt_usable(drive):
+        return None
+    g = _grid(drive, drive.imu.stamps, drive.gt.stamps)
+    if len(g) < 1000:
+        return None
+    return lag_s(_at(drive.gt.stamps, drive.gt.yaw_rate, g), _at(drive.imu.stamps, drive.imu.yaw_rate, g),
+                 GRID_S, MAX_LAG_S)
+
+
+def encoder_lag(drive: Drive) -> float | None:
+    """How late the encoder stamps are against the GT [s] (wheel speed vs GT speed of the wheel point)."""
+    if not _gt_usable(drive):
+        return None
+    from .readers.boreas import _gt_wheel_velocity
+    enc = drive.encoder
+    g = _grid(drive, enc.stamps, drive.gt.stamps)
+    if len(g) < 1000:
+        return None
+    dist = _at(enc.stamps, enc.counts.astype(float), g) * drive.calib.m_per_count
+    v = np.gradient(dist, GRID_S)
+    v_gt = _gt_wheel_velocity(drive.gt, drive.calib, g)[:, 0]
+    return lag_s(v_gt, v, GRID_S, MAX_LAG_S)
+
+
+def check_drive(drive: Drive) -> tuple[dict, list[str]]:
+    """Measure the gyro scale and the clocks against GT (module docstring). Returns (measured values,
+    warnings); raises InputError when a value is beyond its refusal limit."""
+    name = drive.sequence
+    if drive.gt is None:
+        return {}, []
+    if not _gt_usable(drive):
+        return {}, ["ground truth without yaw rate / velocities (positions only): gyro scale and sensor clocks "
+                    "not checked against it"]
+    vals = {"gyro_scale": gyro_scale(drive), "imu_lag_s": imu_lag(drive), "encoder_lag_s": encoder_lag(drive)}
+    warns = []
+    s = vals["gyro_scale"]
+    if s is not None and abs(s - 1) > GYRO_SCALE_REFUSE:
+        hint = " (logged in deg/s?)" if abs(s - np.degrees(1.0)) < 0.05 * np.degrees(1.0) else \
+            " (logged in rad/s but read as deg/s?)" if abs(s - np.radians(1.0)) < 0.05 * np.radians(1.0) else ""
+        raise InputError(f"{name}: {drive.imu.source or 'gyro'}: the gyro yaw rate is {s:.4g} x the ground truth's"
+                         f"{hint}; pass --gyro-scale {1 / s:.6g} to correct it")
+    if s is not None and abs(s - 1) > GYRO_SCALE_WARN:
+        warns.append(f"gyro scale {s:.4f} against the GT yaw rate ({100 * (s - 1):+.2f} %): a scale-factor error "
+                     f"or a tilted gyro; --gyro-scale {1 / s:.6g} corrects it")
+    for key, what, opt, src in (("imu_lag_s", "IMU", "--imu-time-offset", drive.imu.source),
+                                ("encoder_lag_s", "encoder", "--encoder-time-offset", drive.encoder.source)):
+        lag = vals[key]
+        if lag is None:
+            continue
+        msg = (f"{src or what}: the {what} stamps are {abs(lag):.3f} s {'late' if lag > 0 else 'early'} against the "
+               f"ground truth (cross-correlation); pass {opt} {lag:g} to correct them")
+        if abs(lag) > CLOCK_REFUSE_S:
+            raise InputError(f"{name}: {msg}")
+        if abs(lag) > CLOCK_WARN_S:
+            warns.append(msg)
+    return vals, warns
+
+
+def apply_corrections(drive: Drive, gyro_scale: float | None = None, imu_time_offset_s: float | None = None,
+                      encoder_time_offset_s: float | None = None) -> Drive:
+    """A copy of ``drive`` with the gyro scaled by ``gyro_scale`` and the IMU / encoder stamps moved
+    earlier by their offsets [s] (the values :func:`check_drive` measures)."""
+    imu, enc = drive.imu, drive.encoder
+    if gyro_scale is not None:
+        if not (np.isfinite(gyro_scale) and gyro_scale > 0):
+            raise InputError(f"--gyro-scale must be a positive number, got {gyro_scale!r}")
+        imu = dataclasses.replace(imu, gyro=imu.gyro * gyro_scale, source=f"{imu.source} x {gyro_scale:g}")
+    if imu_time_offset_s:
+        imu = dataclasses.replace(imu, stamps=imu.stamps - int(round(imu_time_offset_s * 1e9)),
+                                  source=f"{imu.source} shifted {-imu_time_offset_s:+g} s")
+    if encoder_time_offset_s:
+        enc = dataclasses.replace(enc, stamps=enc.stamps - int(round(encoder_time_offset_s * 1e9)),
+                                  source=f"{enc.source} shifted {-encoder_time_offset_s:+g} s")
+    return dataclasses.replace(drive, imu=imu, encoder=enc)

@@ -1,0 +1,74 @@
+"""Honest outputs: OG and smoothed scored alike, sensor checks against GT (gyro units, clocks),
+consistency warnings when the smoother contradicts itself."""
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from ogfg import checks
+from ogfg.errors import InputError
+from ogfg.sim import simulate
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return simulate("nominal", "suburbs", seed=4, duration_s=200).drive
+
+
+def test_gyro_logged_in_degrees_is_refused_with_the_measured_scale(nominal):
+    d = dataclasses.replace(nominal, imu=dataclasses.replace(nominal.imu, gyro=np.degrees(nominal.imu.gyro)))
+    with pytest.raises(InputError, match=r"57\.\d+ x the ground truth's \(logged in deg/s\?\); pass --gyro-scale 0\.0174"):
+        checks.check_drive(d)
+    fixed = checks.apply_corrections(d, gyro_scale=np.radians(1.0))
+    vals, warns = checks.check_drive(fixed)
+    assert abs(vals["gyro_scale"] - 1) < 0.005 and not warns
+
+
+def test_a_late_imu_clock_is_refused_and_a_small_one_warned(nominal):
+    late = dataclasses.replace(nominal, imu=dataclasses.replace(nominal.imu, stamps=nominal.imu.stamps + 500_000_000))
+    with pytest.raises(InputError, match=r"IMU stamps are 0\.500 s late .* --imu-time-offset 0\.5"):
+        checks.check_drive(late)
+    vals, warns = checks.check_drive(checks.apply_corrections(late, imu_time_offset_s=0.5))
+    assert abs(vals["imu_lag_s"]) <= 0.01 and not warns
+    slight = dataclasses.replace(nominal, encoder=dataclasses.replace(nominal.encoder,
+                                                                      stamps=nominal.encoder.stamps + 40_000_000))
+    vals, warns = checks.check_drive(slight)
+    assert vals["encoder_lag_s"] == pytest.approx(0.04, abs=0.011)
+    assert any("encoder stamps are 0.04" in w for w in warns)
+
+
+def test_clean_drive_passes_the_checks(nominal):
+    vals, warns = checks.check_drive(nominal)
+    assert abs(vals["gyro_scale"] - 1) < 0.005 and abs(vals["imu_lag_s"]) <= 0.01
+    assert abs(vals["encoder_lag_s"]) <= 0.01 and warns == []
+
+
+def test_og_and_smoothed_share_the_metric_on_position_only_gt(husky_bag, tmp_path):
+    """The printout once said 'OG 6.16 % -> smoothed 1.76 %' where OG really was 0.73 %: OG was scored
+    with the full SE(2) metric on a heading-from-motion, the smoothed estimate position-only."""
+    from ogfg.cli import main
+    a = ["--wheel-topic", "/husky_velocity_controller/odom", "--imu-up", "y", "--gt-topic", "/fix", "--no-plots"]
+    assert main(["-q", "og", str(husky_bag), "--out", str(tmp_path / "og")] + a) == 0
+    assert main(["-q", "smooth", str(husky_bag), "--out", str(tmp_path / "sm")] + a) == 0
+    og = json.loads((tmp_path / "og" / "metrics.json").read_text())
+    sm = json.loads((tmp_path / "sm" / "metrics.json").read_text())
+    assert og["position_only"] and sm["position_only"] and sm["og"]["position_only"]
+    assert sm["og"]["t_err_percent"] == pytest.approx(og["t_err_percent"], rel=1e-12)
+    assert sm["og"]["ate_rmse_m"] == pytest.approx(og["ate_rmse_m"], rel=1e-12)
+    assert "r_err_deg_per_100m" not in sm["og"]
+    # the default smoother is no worse than OG on this real recording (ATE vs GPS)
+    assert sm["ate_rmse_m"] <= og["ate_rmse_m"]
+    assert any("not checked" in w for w in sm["warnings"])          # the checks say what they could not do
+
+
+def test_consistency_warnings_speak_up():
+    from types import SimpleNamespace
+
+    from ogfg.smoother.outputs import consistency_warnings
+    res = SimpleNamespace(model=SimpleNamespace(drive=SimpleNamespace(meta={})))
+    m = {"nees": {"nees_mean": 441.0}}
+    w = consistency_warnings(res, (None, None, "gt", {"t_err_percent": 0.73}),
+                             (None, None, "gt", {"t_err_percent": 1.76}), m)
+    assert any("worse than OG" in x and "1.760 % vs 0.730 %" in x for x in w)
+    assert any("overconfident" in x for x in w)

@@ -13,7 +13,9 @@ ratio of the mean reported std to the RMS error (~1 is ideal: < 1 optimistic, >>
 Truth: the wheel pose from the simulator; the scale is the drive's **effective** one, the true
 ground distance of the wheel along its axis over the calibration's moving windows divided by their
 encoder counts (= the simulator's m_per_count on a drive without tyre growth or slip; with a
-speed-dependent radius it is the scale at the drive's own speeds, what OG needs).
+speed-dependent radius it is the scale at the drive's own speeds, what OG needs). Velocities
+measure the 3-D rolling distance, fixes the horizontal one: on grades the position method's truth
+is the horizontal distance per count.
 
     python experiments/calibration_coverage.py [--quick] [--seeds N] [--out DIR]
 
@@ -42,14 +44,36 @@ PARAMS = ("scale", "x", "y", "yaw")
 UNITS = {"scale": "%", "x": "cm", "y": "cm", "yaw": "deg"}
 
 
-def realistic_overrides() -> dict:
-    """Simulator options of a realistic nominal drive: ``ogfg.sim``'s realistic preset when it has
-    one, else Applanix-class GT velocity noise on top of the defaults."""
+def realistic_overrides() -> tuple[dict, str]:
+    """Simulator options of a realistic nominal drive and their description: ``ogfg.sim``'s
+    ``realistic`` preset when it has one, else the realistic physics the simulator offers, each at
+    a typical passenger-car level: Applanix-class GT velocity noise, centrifugal tyre growth
+    (k = 2e-3), rear cornering compliance (0.45 deg of side slip per m/s^2), a 0.3 % gyro
+    scale-factor spread and hilly terrain (the real altitude on the replayed route)."""
     import ogfg.sim as S
-    preset = getattr(S, "REALISTIC", None)
-    if isinstance(preset, dict):
-        return dict(preset)
-    return {"gt_noise": APPLANIX_GT_NOISE}
+    try:
+        from ogfg.sim.presets import PRESETS
+        if "realistic" in PRESETS:
+            return {"preset": "realistic"}, "preset 'realistic' (ogfg.sim.presets)"
+    except ImportError:
+        pass
+    over, desc = {"gt_noise": APPLANIX_GT_NOISE}, ["GT noise APPLANIX_GT_NOISE"]
+    for field, cls, kw, what in (("encoder", "EncoderParams", {"tyre_growth": 2e-3}, "tyre growth k = 2e-3"),
+                                 ("vehicle", "VehicleParams", {"rear_compliance": np.radians(0.45)},
+                                  "rear compliance 0.45 deg per m/s^2"),
+                                 ("imu", "ImuParams", {"gyro_scale_sigma": 0.003}, "gyro scale sigma 0.3 %")):
+        try:
+            over[field] = getattr(S, cls)(**kw)
+            desc.append(what)
+        except TypeError:
+            pass
+    try:
+        from ogfg.sim.terrain import TerrainParams
+        over["terrain"] = TerrainParams()
+        desc.append("terrain: grades up to 8 % (procedural), real altitude (replay)")
+    except ImportError:
+        pass
+    return over, ", ".join(desc)
 
 
 def routes(quick: bool) -> list[str]:
@@ -83,28 +107,35 @@ def _wheel_frame(xy, yaw):
 
 
 def velocity_rows(res, route_kind, seed):
-    """Errors and std of the velocity calibration, 'before' and 'after' the std fix."""
+    """Errors and std of the velocity calibration: 'before' = the estimator as it was (fixed 20 s
+    blocks, no cornering compliance, no small-sample factor), 'after' = the defaults now."""
     d = res.drive
     truth = res.truth.calib
     rows = []
-    cr = calibrate([d], time_offsets=False)
-    s = calibration_samples(d, cr.window_s, cr.min_speed)
-    m_eff = effective_scale(res, s)
-    c = cr.calibration
-    err = {"scale": 100 * (c.m_per_count / m_eff - 1),
-           "x": 100 * (c.T_gt_wheel[0] - truth.T_gt_wheel[0]), "y": 100 * (c.T_gt_wheel[1] - truth.T_gt_wheel[1]),
-           "yaw": float(np.degrees(c.T_gt_wheel[2] - truth.T_gt_wheel[2]))}
-    conv = {"scale": 100 / c.m_per_count, "x": 100, "y": 100, "yaw": np.degrees(1)}
-    key = {"scale": "m_per_count", "x": "x", "y": "y", "yaw": "yaw"}
-    before = calibrate([d], time_offsets=False, block_s=20.0)
-    k_before = getattr(before, "std_inflation", 1.0)
-    for variant, std, k in (("after", cr.std, 1.0), ("before", before.std, k_before)):
+    for variant in ("before", "after"):
+        if variant == "after":
+            cr = calibrate([d], time_offsets=False)
+            k = 1.0
+        else:
+            cr = calibrate([d], time_offsets=False, block_s=20.0, fit_compliance=False)
+            k = cr.std_inflation                       # undo the small-sample factor
+        s = calibration_samples(d, cr.window_s, cr.min_speed)
+        m_eff = effective_scale(res, s)
+        c = cr.calibration
+        err = {"scale": 100 * (c.m_per_count / m_eff - 1),
+               "x": 100 * (c.T_gt_wheel[0] - truth.T_gt_wheel[0]), "y": 100 * (c.T_gt_wheel[1] - truth.T_gt_wheel[1]),
+               "yaw": float(np.degrees(c.T_gt_wheel[2] - truth.T_gt_wheel[2]))}
+        conv = {"scale": 100 / c.m_per_count, "x": 100, "y": 100, "yaw": np.degrees(1)}
+        key = {"scale": "m_per_count", "x": "x", "y": "y", "yaw": "yaw"}
         row = {"method": "velocity", "variant": variant, "route": route_kind, "seed": seed,
                "true scale vs simulator m_per_count [%]": 100 * (m_eff / truth.m_per_count - 1),
-               "std method": (cr if variant == "after" else before).std_method}
+               "scale error vs simulator m_per_count [%]": 100 * (c.m_per_count / truth.m_per_count - 1),
+               "block [s]": cr.block_s, "residual correlation [s]": cr.correlation_s,
+               "compliance [deg per m/s^2]": np.degrees(cr.compliance) if cr.compliance is not None else None,
+               "std method": cr.std_method}
         for p in PARAMS:
             row[f"{p} error"] = err[p]
-            row[f"{p} std"] = std[key[p]] / k * conv[p]
+            row[f"{p} std"] = cr.std[key[p]] / k * conv[p]
         rows.append(row)
     return rows
 
@@ -116,8 +147,9 @@ def position_rows(res, route_kind, seed, sigma_m=1.0):
     cr = calibrate_positions([d], initial=init)
     c = cr.calibration
     tr = res.drive.truth
-    dist = np.sum(0.5 * (tr["wheel_ground_speed"][1:] + tr["wheel_ground_speed"][:-1]) * np.diff(tr["stamps"]) * 1e-9)
-    m_eff = float(dist / (d.encoder.counts[-1] - d.encoder.counts[0]))
+    horiz = tr["wheel_ground_speed"] / np.sqrt(1 + tr["grade"] ** 2) if "grade" in tr else tr["wheel_ground_speed"]
+    dist = np.sum(0.5 * (horiz[1:] + horiz[:-1]) * np.diff(tr["stamps"]) * 1e-9)
+    m_eff = float(dist / (d.encoder.counts[-1] - d.encoder.counts[0]))        # horizontal: what fixes measure
     e_w = 100 * (_wheel_frame(c.T_gt_wheel[:2], c.T_gt_wheel[2]) - _wheel_frame(truth.T_gt_wheel[:2], truth.T_gt_wheel[2]))
     yaw = c.T_gt_wheel[2]
     sx, sy = cr.std["x"], cr.std["y"]
@@ -157,7 +189,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     n = args.seeds or (3 if args.quick else 24)
     dur = args.duration or (240.0 if args.quick else 600.0)
-    over = realistic_overrides()
+    over, physics = realistic_overrides()
     rows = []
     for route in routes(args.quick):
         kind = "suburbs" if route == "suburbs" else "real-route replay"
@@ -182,7 +214,7 @@ def main(argv=None):
 
 Generated by `python experiments/calibration_coverage.py{' --quick' if args.quick else ''}` in
 {time.perf_counter() - t0:.0f} s: {n} seeds x {len(routes(args.quick))} route kind(s) ({', '.join(sorted({r['route'] for r in rows}))}),
-nominal drives of {dur:.0f} s, simulator options `{ {k: type(v).__name__ for k, v in over.items()} }`.
+nominal drives of {dur:.0f} s; simulator: {physics}.
 Velocity method: `ogfg.calibration.calibrate` defaults (cauchy, 0.2 s windows, block bootstrap), from
 the Boreas defaults. Position method: the same drives with 1 Hz fixes of 1 m white noise,
 `ogfg.calibration_positions.calibrate_positions` defaults (lever arm compared in the wheel frame:

@@ -59,8 +59,8 @@ from factors import se2
 from .drive import Calibration, Drive
 from .errors import InputError
 
-PARAM_NAMES = ("m_per_count", "x", "y", "yaw")
-X_SCALE = (0.01, 0.1, 0.1, 0.01)     # typical changes: relative scale, metres, metres, radians
+PARAM_NAMES = ("m_per_count", "x", "y", "yaw", "compliance")
+X_SCALE = (0.01, 0.1, 0.1, 0.01, 0.001)   # typical changes: relative scale, m, m, rad, rad per m/s^2
 MIN_WINDOWS = 20           # fewer moving windows than this in all drives together: InputError
 MIN_BOOT_BLOCKS = 10         # fewer: a warning
 MIN_BOOT_BLOCKS_ANY = 5      # fewer: formal std (with a warning)
@@ -142,34 +142,46 @@ def calibration_samples(drive: Drive, window_s: float = 0.2, min_speed: float = 
 
 
 def residuals(params, s: CalibrationSamples, lever_sign: float = 1.0) -> np.ndarray:
-    """Stacked 2-D residuals ``R(yaw)[m c_dot, 0] - (v_GT + lever_sign omega x p)`` [m/s].
-    ``lever_sign=-1`` is the paper's printed equation (see the module docstring)."""
-    m, px, py, yaw = params
+    """Stacked 2-D residuals ``R(yaw)[d, C d^2 omega] - (v_GT + lever_sign omega x p)`` [m/s] with
+    ``d = m c_dot``. ``params`` = (m, x, y, yaw) or (m, x, y, yaw, C): C [rad per m/s^2] is the rear
+    axle's cornering compliance (side-slip angle per lateral acceleration d omega; 0 with four
+    params). ``lever_sign=-1`` is the paper's printed equation (see the module docstring)."""
+    m, px, py, yaw = params[:4]
+    C = params[4] if len(params) > 4 else 0.0
     c, sn = np.cos(yaw), np.sin(yaw)
     d = m * s.count_rate
+    vl = C * d * d * s.omega
     r = np.empty((len(d), 2))
-    r[:, 0] = c * d - s.v_gt[:, 0] + lever_sign * s.omega * py
-    r[:, 1] = sn * d - s.v_gt[:, 1] - lever_sign * s.omega * px
+    r[:, 0] = c * d - sn * vl - s.v_gt[:, 0] + lever_sign * s.omega * py
+    r[:, 1] = sn * d + c * vl - s.v_gt[:, 1] - lever_sign * s.omega * px
     return r.ravel()
 
 
 def jacobian(params, s: CalibrationSamples, lever_sign: float = 1.0) -> np.ndarray:
-    """d residuals / d (m, x, y, yaw), shape (2N, 4)."""
-    m, px, py, yaw = params
+    """d residuals / d (m, x, y, yaw[, C]), shape (2N, len(params))."""
+    m, px, py, yaw = params[:4]
+    C = params[4] if len(params) > 4 else 0.0
     c, sn = np.cos(yaw), np.sin(yaw)
     n = len(s.count_rate)
-    J = np.zeros((n, 2, 4))
-    J[:, 0, 0] = c * s.count_rate
-    J[:, 1, 0] = sn * s.count_rate
-    J[:, 1, 1] = -lever_sign * s.omega
-    J[:, 0, 2] = lever_sign * s.omega
-    J[:, 0, 3] = -sn * m * s.count_rate
-    J[:, 1, 3] = c * m * s.count_rate
-    return J.reshape(2 * n, 4)
+    cr, om = s.count_rate, s.omega
+    d = m * cr
+    vl = C * d * d * om
+    dvl_dm = 2 * C * d * cr * om
+    J = np.zeros((n, 2, len(params)))
+    J[:, 0, 0] = c * cr - sn * dvl_dm
+    J[:, 1, 0] = sn * cr + c * dvl_dm
+    J[:, 1, 1] = -lever_sign * om
+    J[:, 0, 2] = lever_sign * om
+    J[:, 0, 3] = -sn * d - c * vl
+    J[:, 1, 3] = c * d - sn * vl
+    if len(params) > 4:
+        J[:, 0, 4] = -sn * d * d * om
+        J[:, 1, 4] = c * d * d * om
+    return J.reshape(2 * n, len(params))
 
 
 def _x_scale(x):
-    return np.array([X_SCALE[0] * abs(x[0]), *X_SCALE[1:]])
+    return np.array([X_SCALE[0] * abs(x[0]), *X_SCALE[1:len(x)]])
 
 
 def _solve(s, x0, loss, f_scale, lever_sign):
@@ -217,6 +229,7 @@ class CalibrationResult:
     std_inflation: float = 1.0     # small-sample factor of honest_std (1: formal std)
     block_s: float | None = None   # bootstrap block length used [s]
     correlation_s: float | None = None   # residual correlation length block_length found [s]
+    compliance: float | None = None      # fitted rear cornering compliance [rad per m/s^2] (nuisance)
 
     def fit_dict(self) -> dict:
         """What ``save_result`` writes under ``fit:`` besides the calibration itself."""
@@ -225,6 +238,7 @@ class CalibrationResult:
                 "loss": self.loss, "f_scale_mps": self.f_scale, "inlier_fraction": self.inlier_fraction,
                 "std_method": self.std_method, "std_formal": self.std_formal, "std_inflation": self.std_inflation,
                 "bootstrap_block_s": self.block_s, "residual_correlation_s": self.correlation_s,
+                "rear_compliance_rad_per_mps2": self.compliance,
                 "sequences": list(self.sequences), "n_windows_per_sequence": dict(self.n_windows_per_drive),
                 "time_offsets_s": {k: v["offset_s"] for k, v in self.time_offsets.items()},
                 "initial": self.initial.to_dict() if self.initial is not None else None,
@@ -245,6 +259,8 @@ class CalibrationResult:
                  f"(formal {100 * sf['x']:.2f} / {100 * sf['y']:.2f} cm)",
                  f"  wheel yaw {np.degrees(yaw):.4f} deg  std {np.degrees(sd['yaw']):.4f} deg "
                  f"(formal {np.degrees(sf['yaw']):.4f} deg)   [std: {self.std_method}]",
+                 *([f"  rear cornering compliance {np.degrees(self.compliance):+.3f} deg per m/s^2 "
+                    f"(std {np.degrees(sd['compliance']):.3f}; nuisance: side slip in turns)"] if self.compliance is not None else []),
                  f"  residual rms {self.residual_rms:.4f} m/s (wheel-lateral {self.residual_rms_lateral:.4f} m/s)"]
         if self.initial is not None:
             i = self.initial
@@ -290,7 +306,7 @@ def window_scores(params, s: CalibrationSamples, loss: str, f_scale: float, leve
     r = residuals(params, s, lever_sign)
     J = jacobian(params, s, lever_sign)
     g = J * (_robust_weights(r, loss, f_scale) * r)[:, None]
-    return g.reshape(-1, 2, 4).sum(axis=1)
+    return g.reshape(-1, 2, g.shape[1]).sum(axis=1)
 
 
 def block_length(s: CalibrationSamples, scores: np.ndarray, window_s: float, min_s: float = 20.0,
@@ -380,7 +396,7 @@ def honest_std(replicates: np.ndarray, n_blocks: int) -> tuple[np.ndarray, float
 def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s: float = 0.2,
               min_speed: float = 1.0, loss: str = "cauchy", f_scale: float = 0.05,
               std_method: str = "bootstrap", n_boot: int = 100, block_s: float | str = "auto", seed: int = 0,
-              time_offsets: bool = True, lever_sign: float = 1.0) -> CalibrationResult:
+              time_offsets: bool = True, lever_sign: float = 1.0, fit_compliance: bool = True) -> CalibrationResult:
     """Least-squares wheel calibration over one or many drives (see the module docstring).
 
     ``initial``: starting values (default: the Boreas defaults of ``ogfg.drive``; the radar
@@ -388,7 +404,9 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
     'soft_l1', 'huber' or 'cauchy' (scale ``f_scale`` m/s). ``std_method``: 'bootstrap' (block
     bootstrap, ``n_boot`` replicates of ``block_s`` s blocks) or 'formal'. ``time_offsets``:
     estimate the encoder-vs-GT clock offset of every drive (:func:`time_offset`, warns above 20 ms;
-    not applied). ``lever_sign=-1`` fits the paper's printed equation (for the sign check only)."""
+    not applied). ``lever_sign=-1`` fits the paper's printed equation (for the sign check only).
+    ``fit_compliance``: also fit the rear axle's cornering compliance C (a nuisance; without it a
+    real car's side slip in turns, C v^2 omega, biases the forward lever arm by C E[v^2])."""
     if not drives:
         raise InputError("calibrate: no drives given")
     if loss not in ("linear", "soft_l1", "huber", "cauchy"):
@@ -411,24 +429,24 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
         raise InputError(f"calibrate: only {len(s)} moving windows of {window_s} s (GT speed > {min_speed} m/s) in "
                          f"{', '.join(names)}; need at least {MIN_WINDOWS} (drive more, or lower --min-speed)")
     init = initial or Calibration(notes="Boreas defaults (ogfg.drive)")
-    x0 = np.array([init.m_per_count, *init.T_gt_wheel])
+    x0 = np.array([init.m_per_count, *init.T_gt_wheel] + ([0.0] if fit_compliance else []))
     sol = _solve(s, x0, loss, f_scale, lever_sign)
     if not sol.success or not np.all(np.isfinite(sol.x)) or sol.x[0] <= 0:
         raise InputError(f"calibrate: the fit did not converge ({sol.message}); check the data or --init")
     r = residuals(sol.x, s, lever_sign).reshape(-1, 2)
     rms = float(np.sqrt(np.mean(r ** 2)))
-    m, px, py, yaw = sol.x
+    m, px, py, yaw = sol.x[:4]
     lat = se2.rotate(np.full(len(r), -yaw), r)[:, 1]
 
     # formal std: (J^T W J)^-1 sigma^2 with the IRLS weights of the loss
     J = jacobian(sol.x, s, lever_sign)
     wts = _robust_weights(r.ravel(), loss, f_scale)
-    dof = max(r.size - 4, 1)
+    dof = max(r.size - len(sol.x), 1)
     sigma2 = float(np.sum(wts * r.ravel() ** 2) / dof)
     try:
         std_f = np.sqrt(np.diag(np.linalg.inv(J.T @ (wts[:, None] * J)) * sigma2))
     except np.linalg.LinAlgError:
-        std_f = np.full(4, np.nan)
+        std_f = np.full(len(sol.x), np.nan)
         warnings.append("the normal equations are singular (no turns?): the lever arm is not observable")
     std_formal = {k: float(v) for k, v in zip(PARAM_NAMES, std_f)}
 
@@ -480,13 +498,14 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
                                 "check the stamps")
     inl = float(np.mean(inlier))
     radar = init.T_gt_radar if init.T_gt_radar is not None else drives[0].calib.T_gt_radar
-    cal = Calibration(m, (px, py, yaw), radar, std=std,
+    cal = Calibration(m, (px, py, yaw), radar, std={k: std[k] for k in PARAM_NAMES[:4]},
                       notes=f"ogfg calibrate: {len(drives)} drive(s) ({', '.join(names)}), {len(s)} windows of "
                             f"{window_s} s, loss {loss}, residual rms {rms:.4f} m/s, std: {method}")
     return CalibrationResult(cal, std, rms, float(np.sqrt(np.mean(lat ** 2))), len(s), float(sol.cost),
                              std_formal, method, loss, f_scale, window_s, min_speed, names, per_drive, offsets,
                              inl, init, warnings, lever_sign, inflation,
-                             None if used_block is None else float(used_block), corr_s)
+                             None if used_block is None else float(used_block), corr_s,
+                             float(sol.x[4]) if fit_compliance else None)
 
 
 def save_result(result: CalibrationResult, path) -> Path:

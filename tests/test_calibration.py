@@ -129,7 +129,7 @@ def test_bootstrap_replicates_equal_scipy_refits(noisy):
     """The vectorised re-weighted Gauss-Newton of the bootstrap = scipy's robust fit of the same
     resampled windows."""
     s = calibration_samples(noisy.drive)
-    x = np.array([noisy.truth.calib.m_per_count, *noisy.truth.calib.T_gt_wheel])
+    x = np.array([noisy.truth.calib.m_per_count, *noisy.truth.calib.T_gt_wheel, 0.0])   # with the compliance
     blocks = block_ids(s, 20.0)
     X = bootstrap_replicates(s, x, blocks, "cauchy", 0.05, n_boot=2, seed=3)
     rng = np.random.default_rng(3)
@@ -139,7 +139,7 @@ def test_bootstrap_replicates_equal_scipy_refits(noisy):
         sb = _subset(s, pick)
         ref = least_squares(residuals, x, args=(sb,), loss="cauchy", f_scale=0.05, method="trf", xtol=1e-12, ftol=1e-12,
                             x_scale=np.array([X_SCALE[0] * x[0], *X_SCALE[1:]])).x
-        assert np.allclose(X[k], ref, rtol=0, atol=[1e-11, 1e-5, 1e-5, 1e-6])
+        assert np.allclose(X[k], ref, rtol=0, atol=[1e-11, 1e-5, 1e-5, 1e-6, 1e-6])
 
 
 def test_time_offset_detects_a_clock_offset(clean):
@@ -180,12 +180,17 @@ def test_result_file_round_trip_with_std(clean, tmp_path, suffix):
     c = res.calibration
     assert back.m_per_count == c.m_per_count and back.T_gt_wheel == c.T_gt_wheel
     assert back.T_gt_radar == c.T_gt_radar
-    assert back.std == res.std and set(back.std) == {"m_per_count", "x", "y", "yaw"}
+    assert set(back.std) == {"m_per_count", "x", "y", "yaw"} and back.std == {k: res.std[k] for k in back.std}
+    assert "compliance" in res.std and raw_fit(f)["rear_compliance_rad_per_mps2"] == pytest.approx(res.compliance)
     assert all(v > 0 for v in back.std.values())
     raw = yaml.safe_load(f.read_text())                     # JSON is YAML too
     assert raw["fit"]["residual_rms_mps"] == pytest.approx(res.residual_rms)
     assert raw["fit"]["n_windows"] == res.n_windows and raw["fit"]["std_formal"] == res.std_formal
     assert "block bootstrap" in raw["fit"]["std_method"]
+
+
+def raw_fit(path):
+    return yaml.safe_load(path.read_text())["fit"]
 
 
 # -- CLI -------------------------------------------------------------------------------------------

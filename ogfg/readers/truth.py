@@ -2,8 +2,11 @@
 
 The dict has the same keys as the in-memory ``ogfg.sim`` truth where the file has them:
 ``stamps`` (int64 ns), ``pose`` (N, 3) GT frame in the local ENU plane, ``body_velocity``,
-``yaw_rate``, ``gyro_bias`` (N, 3; only z is stored), ``slip_flag`` (bool), ``slip_long``,
-``slip_lat`` [m/s], ``side_slip`` [rad], wheel speeds and distances.
+``yaw_rate``, ``gyro_bias`` (N, 3; only z is stored), ``slip_flag`` (bool), ``slip_kind`` (int8
+index into ``ogfg.sim.SLIP_KINDS``: none, longitudinal, lateral, lock, spin; older folders without
+the column: absent), ``slip_long``, ``slip_lat`` [m/s], ``side_slip`` [rad], wheel speeds and
+distances, and for the 3-D truth ``altitude`` [m], ``roll``, ``pitch`` [rad, the vehicle body: left
+side up, nose up] and ``grade`` (rise per metre along the direction of travel).
 """
 from __future__ import annotations
 
@@ -29,7 +32,10 @@ def load_truth(seq_dir) -> dict | None:
         out["body_velocity"] = np.column_stack([t["vx"], t["vy"]])
     if "gyro_bias_z" in t.columns:
         out["gyro_bias"] = np.column_stack([np.zeros(len(t)), np.zeros(len(t)), t["gyro_bias_z"]])
-    for k in ("yaw_rate", "side_slip", "wheel_ground_speed", "wheel_rolling_speed", "wheel_distance", "gt_distance"):
+    if "slip_kind" in t.columns:
+        out["slip_kind"] = np.rint(t["slip_kind"]).astype(np.int8)
+    for k in ("yaw_rate", "side_slip", "wheel_ground_speed", "wheel_rolling_speed", "wheel_distance", "gt_distance",
+              "altitude", "roll", "pitch", "grade"):
         if k in t.columns:
             out[k] = t[k]
     return out

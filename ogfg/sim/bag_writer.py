@@ -13,10 +13,18 @@ Topics (names in ``topics``; defaults below):
     carry the count modulo 2^bits, as a rolling-over hardware counter), no header: bag time = stamp.
   - ``'odometry'`` nav_msgs/Odometry ``/wheel_odom`` of the wheel frame: twist.linear.x = the
     interval-mean speed [m/s], angular.z = the true yaw rate (pose zero).
-* sensor_msgs/Imu ``/imu/data``: the simulator's gyro and accelerometer rotated into an IMU whose
-  ``imu_up`` axis points up (:func:`ogfg.readers.rosbag.imu_rotation`), accelerometer **with**
-  gravity (+9.80665 m/s^2 along up, the ROS convention) unless ``accel_gravity=False``; orientation
-  not provided (covariance[0] = -1).
+* sensor_msgs/Imu ``/imu/data``: the simulated IMU (its frame I: the GT frame, or the GT frame
+  tilted by ``ImuParams.mount_rpy``) with its axes relabelled: ``imu_up`` is the message axis along
+  I's z (up), ``imu_forward`` the message axis along I's forward direction (+y: the Applanix
+  frame's forward axis); ``imu_forward=None`` completes x/y cyclically as the reader does
+  (:func:`ogfg.readers.rosbag.imu_rotation`; then the reader given only ``imu_up`` returns I
+  exactly). ``v_msg = R^T F v_I`` with ``R = imu_rotation(imu_up, imu_forward)`` and ``F`` the
+  z-up frame with x = I's +y (identity without ``imu_forward``). The accelerometer carries the
+  specific force **with** gravity (the ROS convention) unless ``accel_gravity=False``: gravity
+  ``C_enu_I^T [0, 0, g]`` from the simulated 3-D attitude and mounting (on flat ground and level:
+  +9.80665 m/s^2 along up), added or removed as ``ImuParams.gravity`` requires; orientation not
+  provided (covariance[0] = -1). The returned config names only ``imu_up`` (what a user would
+  know), never the forward axis or the tilt.
 * nav_msgs/Odometry ``/ground_truth`` (frame ``enu`` -> ``gt``): the GT pose (local ENU), body
   velocity and yaw rate, every ``gt_every``-th GT sample.
 
@@ -32,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..readers.rosbag import G0, imu_rotation
+from ..readers.rosbag import imu_rotation
 from .simulate import SimResult
 
 DEFAULT_TOPICS = {"joint_state": "/joint_states", "counter": "/wheel_ticks", "odometry": "/wheel_odom",
@@ -86,7 +94,8 @@ def config_path(path) -> Path:
 
 def write_bag(result: SimResult, path, ros: int = 1, storage: str = "sqlite3", wheel: str = "joint_state",
               joint_position: str = "angle", wheel_radius: float = 0.35, counter_type: str = "std_msgs/msg/Int64",
-              imu_up: str = "z", accel_gravity: bool = True, gt_every: int = 1, receive_lag_ns: int = 2_000_000,
+              imu_up: str = "z", imu_forward: str | None = None, accel_gravity: bool = True, gt_every: int = 1,
+              receive_lag_ns: int = 2_000_000,
               topics: dict | None = None, write_config: bool = True) -> tuple[Path, dict]:
     """Write ``result`` to ``path`` (``ros=1``: a .bag file; ``ros=2``: a bag folder, ``storage``
     'sqlite3' | 'mcap'). Returns (path, reader config dict); with ``write_config`` the config is
@@ -157,9 +166,13 @@ def write_bag(result: SimResult, path, ros: int = 1, storage: str = "sqlite3", w
     if wheel != "counter" and (wheel == "odometry" or joint_position == "angle"):
         cfg["speed_integration"] = "interval"      # exact for the interval-mean speeds written above
 
-    R = imu_rotation(imu_up)
-    gyro_b = imu.gyro @ R                          # v_imu = R^T v_zup, row-wise
-    acc = imu.accel + (np.array([0.0, 0.0, G0]) if accel_gravity else 0.0)
+    R = imu_rotation(imu_up, imu_forward)
+    if imu_forward is not None:                    # F: z-up frame with x = I's forward (+y) axis
+        R = imu_rotation("z", "y").T @ R           # v_msg = R^T F v_I, F = imu_rotation("z", "y")
+    gyro_b = imu.gyro @ R                          # row-wise v_msg = R^T v_I
+    g_imu = result.streams["gravity_imu"]          # C_enu_I^T [0, 0, g]
+    has_g = result.config.imu.gravity
+    acc = imu.accel + (g_imu if accel_gravity and not has_g else -g_imu if has_g and not accel_gravity else 0.0)
     acc_b = acc @ R
     cov = np.zeros(9)
     ocov = np.zeros(9)

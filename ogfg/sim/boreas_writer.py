@@ -33,29 +33,22 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .simulate import PoseSamples, SimResult, _plain
+from .scenarios import SLIP_KINDS
+from .simulate import SimResult, _plain, rpy_from_rotation, sensor_poses  # noqa: F401 (rpy_from_rotation: public here)
 
-TRUTH_COLUMNS = ["stamp_ns", "x", "y", "theta", "vx", "vy", "yaw_rate", "gyro_bias_z", "slip_flag",
+TRUTH_COLUMNS = ["stamp_ns", "slip_kind", "x", "y", "theta", "vx", "vy", "yaw_rate", "gyro_bias_z", "slip_flag",
                  "slip_long", "slip_lat", "side_slip", "wheel_ground_speed", "wheel_rolling_speed",
-                 "wheel_distance", "gt_distance"]
+                 "wheel_distance", "gt_distance", "altitude", "roll", "pitch", "grade"]
 POSE_HEADER = ("GPSTime,easting,northing,altitude,vel_east,vel_north,vel_up,roll,pitch,heading,"
                "angvel_z,angvel_y,angvel_x")
 GPS_HEADER = POSE_HEADER + ",accelz,accely,accelx,latitude,longitude"
 IMU_HEADER = "GPSTime,angvel_z,angvel_y,angvel_x,accelz,accely,accelx"
+DMU_HEADER = "time,wx,wy,wz,ax,ay,az"
 DMI_HEADER = "GPSTime,pulse_count"
 UTM_ZONE = 17          # Toronto; used only for latitude/longitude
 FLOAT_FMT = "%.12g"    # sensor and pose files: 12 significant digits (1e-12 relative) ...
 POS_FMT = "%.15g"      # ... except easting / northing (1e-8 m at UTM magnitudes)
 TRUTH_FMT = "%.10g"    # truth/truth.csv
-
-
-def rpy_from_rotation(C: np.ndarray):
-    """(roll, pitch, heading) with ``rot_enu_sensor(roll, pitch, heading) == C`` (N, 3, 3)."""
-    roll = np.arctan2(C[:, 1, 2], C[:, 2, 2])
-    pitch = np.arctan2(-C[:, 0, 2], np.hypot(C[:, 1, 2], C[:, 2, 2]))
-    heading = np.arctan2(C[:, 0, 1], C[:, 0, 0])
-    roll = np.where(np.abs(roll) > np.pi - 1e-12, np.pi, roll)       # +pi, never -pi
-    return roll, pitch + 0.0, heading
 
 
 def utm_to_latlon(easting, northing, zone=UTM_ZONE, north=True):
@@ -84,24 +77,6 @@ def utm_to_latlon(easting, northing, zone=UTM_ZONE, north=True):
     return np.degrees(lat), np.degrees(lon0 + lon)
 
 
-def sensor_poses(ps: PoseSamples, T_A_S: np.ndarray, altitude: float) -> np.ndarray:
-    """(N, 12) pose columns (easting .. angvel_x) of a sensor rigidly attached to the GT frame."""
-    n = len(ps.stamps)
-    c, s = np.cos(ps.yaw), np.sin(ps.yaw)
-    C_A = np.zeros((n, 3, 3))
-    C_A[:, 0, 0], C_A[:, 0, 1], C_A[:, 1, 0], C_A[:, 1, 1], C_A[:, 2, 2] = c, -s, s, c, 1.0
-    R, t = np.asarray(T_A_S[:3, :3], float), np.asarray(T_A_S[:3, 3], float)
-    C = C_A @ R
-    lever = C_A @ t
-    pos = np.column_stack([ps.en, np.full(n, altitude)]) + lever
-    w = np.zeros((n, 3))
-    w[:, 2] = ps.omega
-    vel = np.column_stack([ps.v_world, np.zeros(n)]) + np.cross(w, lever)
-    angvel = w @ R                      # R^T w for each row: body rates about the sensor's axes
-    roll, pitch, heading = rpy_from_rotation(C)
-    return np.column_stack([pos, vel, roll, pitch, heading, angvel[:, 2], angvel[:, 1], angvel[:, 0]])
-
-
 def _seconds(stamps_ns, decimals):
     st = np.asarray(stamps_ns, np.int64)
     div = 10 ** (9 - decimals)
@@ -123,36 +98,55 @@ def _write(path: Path, header: str, first_fmt: str, first_cols: list, values: np
     return path
 
 
-def write_boreas(result: SimResult, out_dir) -> Path:
-    """Write ``result`` into the sequence folder ``out_dir`` (created); returns its path."""
+IMU_FILES = {"applanix/imu.csv": "applanix", "applanix/imu_raw.csv": "applanix", "imu/dmu_imu.csv": "dmu"}
+
+
+def _write_imu(out: Path, imu_file: str, stamps, gyro, accel):
+    """The IMU in one of :data:`IMU_FILES` (the values as they are: gravity and axes as simulated)."""
+    if imu_file not in IMU_FILES:
+        raise ValueError(f"imu_file must be one of {sorted(IMU_FILES)}, got {imu_file!r}")
+    path = out / imu_file
+    path.parent.mkdir(parents=True, exist_ok=True)
+    g, a = gyro, accel
+    if IMU_FILES[imu_file] == "dmu":                 # Boreas-RT: time [ns], wx, wy, wz, ax, ay, az
+        return _write(path, DMU_HEADER, "%d", [np.asarray(stamps, np.int64)], np.column_stack([g, a]))
+    dec = 6 if np.all(np.asarray(stamps) % 1000 == 0) else 9
+    sec, frac = _seconds(stamps, dec)
+    return _write(path, IMU_HEADER, f"%d.%0{dec}d", [sec, frac],
+                  np.column_stack([g[:, 2], g[:, 1], g[:, 0], a[:, 2], a[:, 1], a[:, 0]]))
+
+
+def write_boreas(result: SimResult, out_dir, imu_file: str = "applanix/imu.csv") -> Path:
+    """Write ``result`` into the sequence folder ``out_dir`` (created); returns its path.
+
+    ``imu_file``: 'applanix/imu.csv' (default), 'applanix/imu_raw.csv' or Boreas-RT
+    'imu/dmu_imu.csv'. The content is the simulated IMU whatever the name: gravity included or not
+    as ``ImuParams.gravity`` says, in the IMU frame (``ImuParams.mount_rpy``), stamps late by
+    ``ImuParams.time_offset_s``; ``truth/meta.yaml`` records it (``imu``), and no calib file tells
+    the reader (a mounted DMU without ``calib/T_applanix_dmu.txt`` is read as unrotated)."""
     out = Path(out_dir)
     for sub in ("applanix", "calib", "truth"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     st = result.streams
     cfg = result.config
-    alt = float(st["altitude"])
 
     sec, ns = _seconds(st["enc_stamps"], 9)
     _write(out / "applanix" / "dmi.csv", DMI_HEADER, "%d.%09d,%d", [sec, ns, st["counts_raw"]], np.zeros((len(sec), 0)))
-
-    dec = 6 if np.all(np.asarray(st["imu_stamps"]) % 1000 == 0) else 9
-    sec, us = _seconds(st["imu_stamps"], dec)
-    sfmt = f"%d.%0{dec}d"
-    g, a = st["gyro"], st["accel"]
-    _write(out / "applanix" / "imu.csv", IMU_HEADER, sfmt, [sec, us],
-           np.column_stack([g[:, 2], g[:, 1], g[:, 0], a[:, 2], a[:, 1], a[:, 0]]))
+    _write_imu(out, imu_file, st["imu_stamps"], st["gyro"], st["accel"])
 
     gt = st["gt"]
-    P = sensor_poses(gt, np.eye(4), alt)
+    dec = 6 if np.all(gt.stamps % 1000 == 0) else 9
+    sec, frac = _seconds(gt.stamps, dec)
+    P = sensor_poses(gt, np.eye(4))
     lat, lon = utm_to_latlon(P[:, 0], P[:, 1])
-    acc = np.column_stack([np.zeros(len(gt.stamps)), gt.a_body[:, 1], gt.a_body[:, 0]])   # z, y, x
-    _write(out / "applanix" / "gps_post_process.csv", GPS_HEADER, sfmt, [sec, us],
+    acc = gt.a_body[:, ::-1]                             # accelz, accely, accelx (kinematic, gravity removed)
+    _write(out / "applanix" / "gps_post_process.csv", GPS_HEADER, f"%d.%0{dec}d", [sec, frac],
            np.column_stack([P, acc, lat, lon]), [POS_FMT] * 2 + [FLOAT_FMT] * 13 + [POS_FMT] * 2)
 
     T_A_L = np.asarray(cfg.T_applanix_lidar, float)
     T_A_R = cfg.T_applanix_radar
     for name, samples, T in (("radar_poses.csv", st["radar"], T_A_R), ("lidar_poses.csv", st["lidar"], T_A_L)):
-        _write(out / "applanix" / name, POSE_HEADER, "%d", [samples.stamps // 1000], sensor_poses(samples, T, alt),
+        _write(out / "applanix" / name, POSE_HEADER, "%d", [samples.stamps // 1000], sensor_poses(samples, T),
                [POS_FMT] * 2 + [FLOAT_FMT] * 10)
 
     np.savetxt(out / "calib" / "T_applanix_lidar.txt", T_A_L, fmt="%.18e")
@@ -162,19 +156,23 @@ def write_boreas(result: SimResult, out_dir) -> Path:
     tr = result.truth
     cols = np.column_stack([tr.pose, tr.body_velocity, tr.yaw_rate, tr.gyro_bias[:, 2], tr.slip_flag.astype(float),
                             tr.slip_long, tr.slip_lat, tr.side_slip, tr.wheel_ground_speed,
-                            tr.wheel_rolling_speed, tr.wheel_distance, tr.gt_distance])
-    _write(out / "truth" / "truth.csv", ",".join(TRUTH_COLUMNS), "%d", [tr.stamps], cols, TRUTH_FMT)
+                            tr.wheel_rolling_speed, tr.wheel_distance, tr.gt_distance, tr.altitude, tr.roll,
+                            tr.pitch, tr.grade])
+    _write(out / "truth" / "truth.csv", ",".join(TRUTH_COLUMNS), "%d,%d", [tr.stamps, tr.slip_kind], cols, TRUTH_FMT)
     meta = dict(result.meta)
+    meta["imu"] = dict(meta.get("imu", {}), file=imu_file)
     meta.update({
         "description": "ogfg simulator output; the TRUE calibration is calib/ogfg_calib.yaml",
         "frames": {"gt": "Applanix (x right, y forward, z up); truth.csv poses in the local ENU plane "
                          "with origin enu_origin (UTM zone 17N easting, northing)",
                    "wheel": "rear-left encoder wheel, x along its rolling direction",
-                   "radar": "x forward, y right, z down (radar_poses.csv); ogfg uses its z-up twin"},
+                   "radar": "x forward, y right, z down (radar_poses.csv); ogfg uses its z-up twin",
+                   "imu": meta["imu"]["frame"]},
         "truth_columns": TRUTH_COLUMNS,
+        "slip_kinds": list(SLIP_KINDS),
         "episodes": result.episodes,
         "parameters": cfg.to_dict(),
-        "files": ["applanix/dmi.csv", "applanix/imu.csv", "applanix/gps_post_process.csv",
+        "files": ["applanix/dmi.csv", imu_file, "applanix/gps_post_process.csv",
                   "applanix/radar_poses.csv", "applanix/lidar_poses.csv", "calib/T_applanix_lidar.txt",
                   "calib/T_radar_lidar.txt", "calib/ogfg_calib.yaml", "truth/truth.csv"],
     })

@@ -49,7 +49,9 @@ class Route:
     ``t`` (N,) s from 0 with step ``dt``; ``u`` (N,) signed speed m/s; ``sigma_grid`` (M,) m and
     ``kappa`` (M,) 1/m; ``heading0`` rad (CCW yaw of the vehicle's forward axis in ENU at t=0);
     ``origin_en`` ENU/UTM (easting, northing) of the reference point at t=0; ``t0_ns`` absolute
-    start stamp (UNIX ns, multiple of 1 us); ``altitude`` m.
+    start stamp (UNIX ns, multiple of 1 us); ``altitude`` m (at the start); ``z_profile``: None, or
+    (sigma grid [m], absolute altitude [m]) of a real road along the path (Boreas replays; used by
+    :mod:`.terrain` when terrain is on).
     """
     name: str
     t: np.ndarray
@@ -62,6 +64,7 @@ class Route:
     altitude: float = DEFAULT_ALTITUDE
     dt: float = DT
     meta: dict = field(default_factory=dict)
+    z_profile: tuple | None = None
 
     @property
     def duration_s(self) -> float:
@@ -88,7 +91,7 @@ class Route:
             raise ValueError(f"route {self.name}: cropping to duration {duration_s} s / length {length_m} m "
                              "leaves no motion")
         r = Route(self.name, self.t[:n].copy(), self.u[:n].copy(), self.sigma_grid, self.kappa,
-                  self.heading0, self.origin_en, self.t0_ns, self.altitude, self.dt, dict(self.meta))
+                  self.heading0, self.origin_en, self.t0_ns, self.altitude, self.dt, dict(self.meta), self.z_profile)
         r.meta.update(cropped_duration_s=duration_s, cropped_length_m=length_m)
         return r
 
@@ -355,7 +358,9 @@ def boreas_replay(spec, duration_s: float | None = None, length_m: float | None 
     * geometry: the real heading as a function of the travelled distance sigma on a 0.1 m grid,
       Gaussian-smoothed (``heading_sigma_m``); curvature = its derivative, clipped to
       ``kappa_max``. The sensor's path is taken as the rear-axle path (a realistic path, not a
-      reconstruction of the real rear axle).
+      reconstruction of the real rear axle);
+    * altitude: the real altitude as a function of sigma on the same grid (``z_profile``, raw;
+      :mod:`.terrain` smooths it when terrain is on).
     The integrated route stays within a few metres of the real path (see ``meta['max_dev_m']``).
     """
     from ..readers.boreas_poses import PoseFile
@@ -384,12 +389,13 @@ def boreas_replay(spec, duration_s: float | None = None, length_m: float | None 
     psi_s = np.interp(sg, uniq, psi[idx])
     psi_s = gaussian_filter1d(psi_s, heading_sigma_m / DSIGMA, mode="nearest")
     kap = np.clip(np.gradient(psi_s, DSIGMA), -kappa_max, kappa_max)
+    z_s = np.interp(sg, uniq, pf.position[idx, 2])
     e0, n0 = pf.position[0, :2]
     t0_ns = int(pf.stamps[0] // 1000 * 1000)
     r = Route(f"boreas:{f.parent.parent.name if f.parent.name == 'applanix' else f.stem}", t, u, sg, kap,
               float(psi_s[0]), (float(e0), float(n0)), t0_ns, float(pf.position[0, 2]), dt,
               {"kind": "boreas replay", "source": str(f), "forward_axis_deg": float(np.degrees(alpha)),
-               "real_length_m": float(traj.path_length()), "real_duration_s": float(tf[-1])})
+               "real_length_m": float(traj.path_length()), "real_duration_s": float(tf[-1])}, (sg, z_s))
     # how far the integrated (non-holonomic) route strays from the real sensor path
     from .vehicle import path_state
     ps = path_state(r)

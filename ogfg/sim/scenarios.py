@@ -8,6 +8,8 @@ A scenario yields, on the route's time grid,
   ``(1 + long_ratio) * v_ground_long + long_add`` (``v_ground_long`` = ground speed of the wheel
   contact point along its rolling axis);
 * ``flag``: True while a slip episode is active (its envelope is non-zero);
+* ``kind``: int8 code per sample, an index into :data:`SLIP_KINDS` (``flag == (kind != 0)``); where
+  episodes overlap the more severe wins: lock > spin > lateral > longitudinal;
 * ``episodes``: a list of dicts (kind, start/end times [s from the route start], parameters).
 
 Scenarios:
@@ -22,6 +24,26 @@ Scenarios:
   the locked rear wheel rolls at only 5-40 % of its ground speed at the peak
   (``long_ratio = -lambda_max sin^2``, lambda_max 0.6-0.95). The lateral ground velocity of the wheel
   is ``-u sin beta`` (several m/s). About 1.5 episodes per km (at least 2), at least 10 s apart.
+* ``locked_drift``: what a real handbrake does (:class:`LockParams`). (a) ``lock_drift``: drift
+  episodes placed as in ``drift`` (2-6 s on the apex of a turn), side slip 10-25 deg with the total
+  yaw rate capped at ``max_yaw_rate`` (0.6 rad/s: beta is shrunk where the turn alone is close to
+  it), in which the rear encoder wheel **locks completely** for 0.5-2 s while the car slides at
+  >= 5 m/s: rolling speed exactly 0, the count frozen, with an abrupt onset and release of
+  0.05-0.2 s (smoothstep edges: the wheel decelerates at 50-300 m/s^2, far beyond the car body's
+  < 10 m/s^2); outside the lock the wheel rolls freely. (b) ``lock_brake``: ~0.5 per km (at least
+  one), straight hard braking on ice: inside a braking phase of the route (deceleration >= 1 m/s^2,
+  |yaw rate| <= 0.03 rad/s; the planner brakes at up to 2.2 m/s^2) the wheel locks for 0.5-2 s; the
+  lock either ends while the car still moves (``ends='rolling'``) or lasts until the car stands
+  (``ends='rest'``). A small side slip (0.5-2 deg) gives the slide a little yaw.
+* ``wheel_spin``: (a) ``spin_still``: at stops (runs where the route speed is exactly 0, except
+  the final one) with probability 0.6, the wheel spins at 0.5-3 m/s for 0.5-2 s (0.1-0.3 s edges)
+  while the car stands still (stuck on ice, the driver trying to pull away), ending 0.05 s before
+  the car moves; (b) ``spin_pullaway``: the snow pull-away spin (probability 0.5 per departure).
+  Suburbs drives stop about every 40 s (half the intersections), so a few minutes of driving
+  hold a few episodes of each.
+
+Slip kinds per sample (:data:`SLIP_KINDS`): snow patches -> ``longitudinal``, drift -> ``lateral``,
+``lock_*`` -> ``lock``, the spins (snow's ``wheel_spin``, ``spin_*``) -> ``spin``.
 """
 from __future__ import annotations
 
@@ -46,6 +68,39 @@ class DriftParams:
 
 
 @dataclass
+class LockParams:
+    """``locked_drift`` (see the module docstring): durations in s, speeds in m/s, angles in deg."""
+    drift_per_km: float = 1.5
+    min_drift_episodes: int = 2
+    drift_duration_s: tuple = (2.0, 6.0)
+    beta_deg: tuple = (10.0, 25.0)
+    max_yaw_rate: float = 0.6             # rad/s: |omega| during a drift (beta shrunk to keep it)
+    min_turn_rate: float = 0.1            # rad/s at the apex
+    lock_s: tuple = (0.5, 2.0)            # the lock, edges included
+    edge_s: tuple = (0.05, 0.2)           # onset / release time of the lock
+    min_lock_speed: float = 5.0           # the car's speed over a drift's whole lock
+    min_gap_s: float = 10.0
+    brake_per_km: float = 0.5
+    min_brake_episodes: int = 1
+    brake_min_decel: float = 1.0          # m/s^2 over the lock (or until the car stands)
+    brake_max_yaw_rate: float = 0.03      # rad/s: straight
+    brake_beta_deg: tuple = (0.5, 2.0)
+    rest_probability: float = 0.5         # a brake lock lasting until the car stands
+
+
+@dataclass
+class SpinParams:
+    """``wheel_spin`` (see the module docstring)."""
+    still_probability: float = 0.6        # per stop
+    still_duration_s: tuple = (0.5, 2.0)
+    still_speed: tuple = (0.5, 3.0)       # m/s rolling speed on the plateau
+    still_edge_s: tuple = (0.1, 0.3)
+    pullaway_probability: float = 0.5     # per departure
+    pullaway_speed: tuple = (0.5, 3.0)
+    pullaway_duration_s: tuple = (0.3, 1.5)
+
+
+@dataclass
 class SnowParams:
     coverage: float = 0.35                # fraction of the route length inside slip patches
     patch_m: tuple = (50.0, 300.0)
@@ -64,14 +119,24 @@ class Slip:
     flag: np.ndarray
     episodes: list = field(default_factory=list)
     beta_target: np.ndarray | None = None     # the requested beta(t) (the integral of beta_dot)
+    kind: np.ndarray | None = None            # int8 index into SLIP_KINDS per sample
 
     @classmethod
     def none(cls, n):
         z = np.zeros(n)
-        return cls(z.copy(), z.copy(), z.copy(), np.zeros(n, bool), [], z.copy())
+        return cls(z.copy(), z.copy(), z.copy(), np.zeros(n, bool), [], z.copy(), np.zeros(n, np.int8))
+
+    def mark(self, mask, kind: str):
+        """Label ``mask`` as slip of ``kind`` (where a more severe kind is not already there)."""
+        code = SLIP_KINDS.index(kind)
+        up = mask & (_SEVERITY[code] > _SEVERITY[self.kind])
+        self.kind[up] = code
+        self.flag |= mask
 
 
-SCENARIOS = ("nominal", "snow", "drift")
+SCENARIOS = ("nominal", "snow", "drift", "locked_drift", "wheel_spin")
+SLIP_KINDS = ("none", "longitudinal", "lateral", "lock", "spin")
+_SEVERITY = np.array([0, 1, 2, 4, 3])          # per code: lock > spin > lateral > longitudinal
 
 
 def _runs(mask):
@@ -89,27 +154,46 @@ def _sin2_window(t, t0, dur):
     return f, df
 
 
+def _smooth01(z):
+    z = np.clip(z, 0.0, 1.0)
+    return z * z * (3 - 2 * z)
+
+
+def _plateau(t, t_on, t_off, edge_on, edge_off):
+    """Envelope: smoothstep from 0 to 1 over [t_on, t_on + edge_on], exactly 1 up to
+    t_off - edge_off, back to 0 at t_off (``edge_off = 0``: 1 up to and including t_off, then 0)."""
+    rise = _smooth01((t - t_on) / edge_on)
+    fall = _smooth01((t_off - t) / edge_off) if edge_off > 0 else (t <= t_off).astype(float)
+    return np.minimum(rise, fall)
+
+
+def _turn_apexes(ps: PathState, min_speed, min_turn_rate, min_half_s, dt):
+    """(apex index, half-width [s] above ``min_speed`` around it) of every turn of forward driving."""
+    s0, s1 = _runs(ps.u > min_speed)
+    cands = []
+    for a, b in zip(s0, s1):                 # loop over forward driving stretches
+        w = np.abs(ps.omega_path[a:b])
+        ta, tb = _runs(w >= min_turn_rate)
+        for c, d in zip(ta, tb):             # loop over turns in the stretch
+            apex = a + c + int(np.argmax(w[c:d]))
+            room = min(apex - a, b - 1 - apex) * dt       # half-width available above min_speed
+            if room >= min_half_s:
+                cands.append((apex, room))
+    return cands
+
+
+def _want(ps, per_km, at_least, at_most=None):
+    want = max(at_least, int(round(per_km * ps.sigma[-1] / 1000.0)))
+    return want if at_most is None else min(want, at_most)
+
+
 def drift(ps: PathState, rng: np.random.Generator, p: DriftParams | None = None) -> Slip:
     p = p or DriftParams()
     t, n = ps.t, len(ps.t)
     dt = float(t[1] - t[0])
     out = Slip.none(n)
-    fast = ps.u > p.min_speed
-    s0, s1 = _runs(fast)
-    cands = []
-    for a, b in zip(s0, s1):                 # loop over forward driving stretches
-        w = np.abs(ps.omega_path[a:b])
-        turn = w >= p.min_turn_rate
-        ta, tb = _runs(turn)
-        for c, d in zip(ta, tb):             # loop over turns in the stretch
-            apex = a + c + int(np.argmax(w[c:d]))
-            room = min(apex - a, b - 1 - apex) * dt       # half-width available above min_speed
-            if room >= p.duration_s[0] / 2:
-                cands.append((apex, room))
-    L_km = ps.sigma[-1] / 1000.0
-    want = max(p.min_episodes, int(round(p.episodes_per_km * L_km)))
-    if p.max_episodes is not None:
-        want = min(want, p.max_episodes)
+    cands = _turn_apexes(ps, p.min_speed, p.min_turn_rate, p.duration_s[0] / 2, dt)
+    want = _want(ps, p.episodes_per_km, p.min_episodes, p.max_episodes)
     order = rng.permutation(len(cands))
     chosen = []
     for i in order:                           # loop over candidate turns (a few dozen)
@@ -130,12 +214,161 @@ def drift(ps: PathState, rng: np.random.Generator, p: DriftParams | None = None)
         out.beta_dot += bmax * df
         beta += bmax * f
         out.long_ratio -= lam * f
-        out.flag |= f > 0
+        out.mark(f > 0, "lateral")
         out.episodes.append({"kind": "drift", "t_start": float(t0), "t_end": float(t0 + dur),
                              "beta_max_deg": float(np.degrees(bmax)), "wheel_lock": lam,
                              "apex_speed_mps": float(ps.u[apex]), "apex_yaw_rate": float(ps.omega_path[apex]),
                              "sigma_start_m": float(np.interp(t0, t, ps.sigma))})
     out.beta_target = beta
+    return out
+
+
+def _lock(out: Slip, t, t_on, t_off, edge_on, edge_off):
+    env = _plateau(t, t_on, t_off, edge_on, edge_off)
+    out.long_ratio -= env                      # exactly -1 on the plateau: rolling speed exactly 0
+    out.mark(env > 0, "lock")
+    return env
+
+
+def locked_drift(ps: PathState, rng: np.random.Generator, p: LockParams | None = None) -> Slip:
+    """Handbrake drifts with a fully locked wheel and straight locked-wheel braking (module docstring)."""
+    p = p or LockParams()
+    t, n = ps.t, len(ps.t)
+    dt = float(t[1] - t[0])
+    out = Slip.none(n)
+    beta = np.zeros(n)
+    busy = []                                  # (t_start, t_end) of placed episodes
+    cands = _turn_apexes(ps, 3.0, p.min_turn_rate, p.drift_duration_s[0] / 2, dt)
+    want = _want(ps, p.drift_per_km, p.min_drift_episodes)
+    for i in rng.permutation(len(cands)):      # loop over candidate turns (a few dozen)
+        if len([e for e in out.episodes if e["kind"] == "lock_drift"]) >= want:
+            break
+        apex, room = cands[i]
+        dur = float(min(rng.uniform(*p.drift_duration_s), 2 * room))
+        t0, t1 = t[apex] - dur / 2, t[apex] + dur / 2
+        if any(t0 < b + p.min_gap_s and t1 > a - p.min_gap_s for a, b in busy):
+            continue
+        i0, i1 = int(np.searchsorted(t, t0)), int(np.searchsorted(t, t1))
+        w_path = ps.omega_path[i0:i1]
+        if np.abs(w_path).max() > p.max_yaw_rate - 0.05:
+            continue
+        ra, rb = _runs(ps.u[i0:i1] >= p.min_lock_speed)
+        if not len(ra):
+            continue
+        k = int(np.argmax(rb - ra))
+        avail = (rb[k] - ra[k] - 1) * dt
+        if avail < p.lock_s[0]:
+            continue
+        lock_len = float(min(rng.uniform(*p.lock_s), avail))
+        t_on = float(t[i0 + ra[k]]) + float(rng.uniform(0.0, avail - lock_len))
+        e_on, e_off = (float(min(rng.uniform(*p.edge_s), lock_len / 3)) for _ in range(2))
+        sgn = float(np.sign(ps.omega_path[apex]))
+        bmax = np.radians(rng.uniform(*p.beta_deg)) * sgn
+        f, df = _sin2_window(t, t0, dur)
+        g = bmax * df[i0:i1]                   # yaw-rate cap: |w_path + k g| <= max_yaw_rate
+        nz = np.abs(g) > 1e-12
+        kmax = np.min((np.sign(g[nz]) * p.max_yaw_rate - w_path[nz]) / g[nz]) if nz.any() else 1.0
+        bmax *= float(np.clip(kmax, 0.0, 1.0))
+        out.beta_dot += bmax * df
+        beta += bmax * f
+        out.mark(f > 0, "lateral")
+        _lock(out, t, t_on, t_on + lock_len, e_on, e_off)
+        busy.append((t0, t1))
+        lk = (t >= t_on) & (t <= t_on + lock_len)
+        out.episodes.append({"kind": "lock_drift", "t_start": float(t0), "t_end": float(t1),
+                             "lock_start": t_on, "lock_end": t_on + lock_len, "edge_on_s": e_on, "edge_off_s": e_off,
+                             "beta_max_deg": float(np.degrees(bmax)), "min_lock_speed_mps": float(ps.u[lk].min()),
+                             "apex_speed_mps": float(ps.u[apex]), "apex_yaw_rate": float(ps.omega_path[apex]),
+                             "sigma_start_m": float(np.interp(t0, t, ps.sigma))})
+    # straight braking with the wheel locked
+    du = np.gradient(ps.u, dt)
+    braking = (du <= -p.brake_min_decel) & (np.abs(ps.omega_path) <= p.brake_max_yaw_rate) & (ps.u > 0)
+    s0, s1 = _runs(braking)
+    want = _want(ps, p.brake_per_km, p.min_brake_episodes)
+    placed = 0
+    for i in rng.permutation(len(s0)):         # loop over braking phases
+        if placed >= want:
+            break
+        a, b = int(s0[i]), int(s1[i])
+        if (b - a) * dt < p.lock_s[0] or any(t[a] < y + p.min_gap_s and t[b - 1] > x - p.min_gap_s for x, y in busy):
+            continue
+        stop = a + int(np.argmax(ps.u[a:] == 0)) if np.any(ps.u[a:] == 0) else n
+        rest = (stop < n and (stop - b) * dt <= 1.5 and np.abs(ps.omega_path[a:stop]).max() <= p.brake_max_yaw_rate
+                and rng.random() < p.rest_probability)
+        if rest:
+            lock_len = float(min(rng.uniform(*p.lock_s), (stop - a) * dt))
+            t_off = float(t[stop])
+            t_on = t_off - lock_len
+            e_on, e_off = float(min(rng.uniform(*p.edge_s), lock_len / 3)), 0.0
+        else:
+            avail = (b - a - 1) * dt - 0.1
+            if avail < p.lock_s[0]:
+                continue
+            lock_len = float(min(rng.uniform(*p.lock_s), avail))
+            t_on = float(t[a] + rng.uniform(0.0, avail - lock_len))
+            t_off = t_on + lock_len
+            e_on, e_off = (float(min(rng.uniform(*p.edge_s), lock_len / 3)) for _ in range(2))
+        bmax = np.radians(rng.uniform(*p.brake_beta_deg)) * float(rng.choice([-1.0, 1.0]))
+        f, df = _sin2_window(t, t_on, lock_len)
+        out.beta_dot += bmax * df
+        beta += bmax * f
+        _lock(out, t, t_on, t_off, e_on, e_off)
+        busy.append((t_on, t_off))
+        placed += 1
+        lk = (t >= t_on) & (t <= t_off)
+        out.episodes.append({"kind": "lock_brake", "t_start": t_on, "t_end": t_off, "lock_start": t_on,
+                             "lock_end": t_off, "edge_on_s": e_on, "edge_off_s": e_off,
+                             "ends": "rest" if rest else "rolling", "speed_start_mps": float(ps.u[lk][0]),
+                             "speed_end_mps": float(ps.u[lk][-1]), "mean_decel_mps2": float(-du[lk].mean()),
+                             "beta_max_deg": float(np.degrees(bmax)),
+                             "sigma_start_m": float(np.interp(t_on, t, ps.sigma))})
+    out.episodes.sort(key=lambda e: e["t_start"])
+    out.beta_target = beta
+    return out
+
+
+def _pullaway_spins(ps: PathState, rng, out: Slip, probability, speed, duration, kind):
+    """Wheel spins when pulling away from a stop (forward departures, ``probability`` each)."""
+    t, n = ps.t, len(ps.t)
+    s0, _ = _runs(ps.u != 0)
+    for a in s0:                                   # loop over departures
+        if a == 0 or rng.random() >= probability:
+            continue
+        if ps.u[min(a + 5, n - 1)] < 0:
+            continue                               # no spins when reversing
+        dur = float(rng.uniform(*duration))
+        amp = float(rng.uniform(*speed))
+        t0 = t[a] + 0.2
+        f, _ = _sin2_window(t, t0, dur)
+        out.long_add += amp * f
+        out.mark(f > 0, "spin")
+        out.episodes.append({"kind": kind, "t_start": t0, "t_end": t0 + dur, "peak_mps": amp})
+
+
+def wheel_spin(ps: PathState, rng: np.random.Generator, p: SpinParams | None = None) -> Slip:
+    """The wheel spins while the car stands still, and on pull-away (module docstring)."""
+    p = p or SpinParams()
+    t, n = ps.t, len(ps.t)
+    dt = float(t[1] - t[0])
+    out = Slip.none(n)
+    s0, s1 = _runs(ps.u == 0)
+    for a, b in zip(s0, s1):                       # loop over stops
+        if b >= n or rng.random() >= p.still_probability:
+            continue                               # (the final stop: the car never leaves it)
+        avail = (b - a - 1) * dt - 0.1
+        if avail < p.still_duration_s[0]:
+            continue
+        dur = float(min(rng.uniform(*p.still_duration_s), avail))
+        amp = float(rng.uniform(*p.still_speed))
+        e_on, e_off = (float(min(rng.uniform(*p.still_edge_s), dur / 3)) for _ in range(2))
+        t_off = float(t[b - 1]) - 0.05
+        env = _plateau(t, t_off - dur, t_off, e_on, e_off)
+        out.long_add += amp * env
+        out.mark(env > 0, "spin")
+        out.episodes.append({"kind": "spin_still", "t_start": t_off - dur, "t_end": t_off, "peak_mps": amp,
+                             "edge_on_s": e_on, "edge_off_s": e_off})
+    _pullaway_spins(ps, rng, out, p.pullaway_probability, p.pullaway_speed, p.pullaway_duration_s, "spin_pullaway")
+    out.episodes.sort(key=lambda e: e["t_start"])
     return out
 
 
@@ -163,35 +396,26 @@ def snow(ps: PathState, rng: np.random.Generator, p: SnowParams | None = None) -
         env = env * env * (3 - 2 * env)
         m = env > 0
         out.long_ratio[m] += ratio * env[m]
-        out.flag |= m
+        out.mark(m, "longitudinal")
         ts = t[m]
         out.episodes.append({"kind": "snow_patch", "t_start": float(ts[0]) if len(ts) else None,
                              "t_end": float(ts[-1]) if len(ts) else None, "sigma_start_m": a,
                              "sigma_end_m": b, "ratio": ratio})
-    # wheel spins when pulling away from a stop
-    still = ps.u == 0
-    s0, s1 = _runs(~still)
-    for a in s0:                                   # loop over departures
-        if a == 0 or rng.random() >= p.spin_probability:
-            continue
-        if ps.u[min(a + 5, n - 1)] < 0:
-            continue                               # no spins when reversing
-        dur = float(rng.uniform(*p.spin_duration_s))
-        amp = float(rng.uniform(*p.spin_speed))
-        t0 = t[a] + 0.2
-        f, _ = _sin2_window(t, t0, dur)
-        out.long_add += amp * f
-        out.flag |= f > 0
-        out.episodes.append({"kind": "wheel_spin", "t_start": t0, "t_end": t0 + dur, "peak_mps": amp})
+    _pullaway_spins(ps, rng, out, p.spin_probability, p.spin_speed, p.spin_duration_s, "wheel_spin")
     out.episodes.sort(key=lambda e: (e["t_start"] is None, e["t_start"] or 0.0))
     return out
 
 
-def make_slip(name: str, ps: PathState, rng: np.random.Generator, drift_params=None, snow_params=None) -> Slip:
+def make_slip(name: str, ps: PathState, rng: np.random.Generator, drift_params=None, snow_params=None,
+              lock_params=None, spin_params=None) -> Slip:
     if name == "nominal":
         return Slip.none(len(ps.t))
     if name == "drift":
         return drift(ps, rng, drift_params)
     if name == "snow":
         return snow(ps, rng, snow_params)
+    if name == "locked_drift":
+        return locked_drift(ps, rng, lock_params)
+    if name == "wheel_spin":
+        return wheel_spin(ps, rng, spin_params)
     raise ValueError(f"unknown scenario {name!r}: expected one of {', '.join(SCENARIOS)}")

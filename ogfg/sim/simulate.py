@@ -1,13 +1,25 @@
 """``simulate(...)``: route -> slip scenario -> kinematics -> sensors -> an in-memory :class:`Drive`.
 
 Deterministic from ``seed``: independent numpy Generators (``SeedSequence(seed).spawn``) for the
-route, the slip episodes, the IMU, the encoder and the pose stamps, so changing one model does not
-reshuffle the others' random numbers.
+route, the slip episodes, the IMU, the encoder, the pose stamps, the GT noise, the terrain, the IMU
+scale / misalignment errors and the vibration, so changing one model does not reshuffle the others'
+random numbers (the later streams are spawned after the older ones: the defaults draw exactly what
+they drew before those options existed).
 
-Time base: the 200 Hz grid ``t0_ns + k * 5 ms`` (GT and IMU stamps). The encoder (~100 Hz,
-jittered), radar (4 Hz) and lidar (10 Hz) stamps lie between grid points; their values come from
-cubic Hermite interpolation of the grid with the exact derivatives (distance with the rolling
-speed, position with the velocity, heading with the yaw rate), i.e. O(dt^4) errors.
+Flat by default: planar kinematics, a z-axis gyro and a planar accelerometer. ``terrain`` and / or
+``suspension`` make the drive 3-D (:mod:`.terrain`, :func:`.vehicle.tilted_motion`): the GT pose has
+altitude, roll and pitch, the gyro measures the 3-axis body rate, the accelerometer the 3-D
+specific force, the wheel rolls the 3-D path. ``Drive.gt`` is then the planar projection exactly as
+the Boreas reader computes it from the written files (x, y, the yaw of the GT frame's projected x
+axis, the first two components of ``C_enu_gt^T v``, the body-z rate).
+
+Time base: the 200 Hz grid ``t0_ns + k * 5 ms`` (GT and IMU stamps; the IMU stamps plus
+``ImuParams.time_offset_s``). The encoder (~100 Hz, jittered), radar (4 Hz) and lidar (10 Hz)
+stamps lie between grid points; their values come from cubic Hermite interpolation of the grid with
+the exact derivatives (distance with the rolling speed, position with the velocity, heading with
+the yaw rate), i.e. O(dt^4) errors.
+
+Presets: :meth:`SimConfig.preset` / ``simulate(..., preset=NAME)`` (:mod:`.presets`).
 """
 from __future__ import annotations
 
@@ -22,10 +34,12 @@ from ..drive import Calibration, Drive, EncoderData, GroundTruth, ImuData
 from ..readers.boreas_poses import planar_extrinsic
 from ..trajectory import Trajectory
 from . import routes as routes_mod
-from .scenarios import DriftParams, Slip, SnowParams, make_slip
-from .sensors import (COUNTER_MODULUS, EncoderParams, GtNoiseParams, ImuParams, encoder_counts, gt_noise,
+from .scenarios import DriftParams, LockParams, Slip, SnowParams, SpinParams, make_slip
+from .sensors import (COUNTER_MODULUS, G0, EncoderParams, GtNoiseParams, ImuParams, encoder_counts, gt_noise,
                       imu_measurements, jittered_stamps, true_m_per_count)
-from .vehicle import Motion, PathState, VehicleParams, cumtrapz, kinematics, path_state
+from .terrain import SuspensionParams, TerrainParams, body_tilt, road_profile
+from .vehicle import (Frame3D, PathState, VehicleParams, cumtrapz, flat_frame, gt_rotation, kinematics,
+                      path_state, rpy_matrix, tilted_motion)
 
 
 def _yaw4(yaw, t=(0.0, 0.0, 0.0)):
@@ -61,7 +75,12 @@ class SimConfig:
     encoder: EncoderParams = field(default_factory=EncoderParams)
     drift: DriftParams = field(default_factory=DriftParams)
     snow: SnowParams = field(default_factory=SnowParams)
+    lock: LockParams = field(default_factory=LockParams)             # scenario locked_drift
+    spin: SpinParams = field(default_factory=SpinParams)             # scenario wheel_spin
     gt_noise: GtNoiseParams = field(default_factory=GtNoiseParams)   # GT velocity / yaw-rate errors (default none)
+    terrain: TerrainParams | None = None                             # None: flat ground
+    suspension: SuspensionParams | None = None                       # None: no body pitch / roll
+    preset_name: str | None = None                                   # the preset this config came from
     route_options: dict = field(default_factory=dict)
     radar_rate_hz: float = 4.0
     lidar_rate_hz: float = 10.0
@@ -72,6 +91,16 @@ class SimConfig:
     @property
     def T_applanix_radar(self) -> np.ndarray:
         return self.T_applanix_lidar @ np.linalg.inv(self.T_radar_lidar)
+
+    @property
+    def flat(self) -> bool:
+        return self.terrain is None and self.suspension is None
+
+    @classmethod
+    def preset(cls, name: str, **overrides) -> "SimConfig":
+        """A named configuration (:data:`ogfg.sim.presets.PRESETS`), ``overrides`` replacing fields."""
+        from .presets import preset_fields
+        return cls(**{**preset_fields(name), "preset_name": name, **overrides})
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -99,19 +128,31 @@ def _plain(x):
 
 @dataclass
 class PoseSamples:
-    """The GT (Applanix) frame at arbitrary stamps: absolute ENU / UTM position (N, 2), yaw (N,),
-    world velocity (N, 2), yaw rate (N,), body acceleration (N, 2) (linear interpolation)."""
+    """The GT (Applanix) frame at arbitrary stamps: absolute ENU / UTM position ``en`` (N, 2),
+    altitude ``alt`` (N,), planar yaw (N,), the vehicle's tilt ``pitch`` / ``roll`` (N,) (None: flat)
+    with the GT frame's yaw offset in the vehicle, ENU velocity (N, 3), body rates (N, 3) about the
+    frame's axes, kinematic body acceleration (N, 3)."""
     stamps: np.ndarray
     en: np.ndarray
+    alt: np.ndarray
     yaw: np.ndarray
+    pitch: np.ndarray | None
+    roll: np.ndarray | None
+    yaw_off: float
     v_world: np.ndarray
-    omega: np.ndarray
+    w_body: np.ndarray
     a_body: np.ndarray
+
+    def rotation(self) -> np.ndarray:
+        """C_enu_gt (N, 3, 3)."""
+        return gt_rotation(self.yaw, self.pitch, self.roll, self.yaw_off)
 
 
 @dataclass
 class Truth:
-    """Per-sample truth on the 200 Hz grid (see ``truth_columns``) and the true constants."""
+    """Per-sample truth on the 200 Hz grid (see ``boreas_writer.TRUTH_COLUMNS``) and the true
+    constants. Planar quantities (pose, body velocity, yaw rate = the GT frame's body-z rate) are what
+    the Boreas reader makes of the written files; ``gyro_bias`` / ``accel_bias`` are in the IMU frame."""
     stamps: np.ndarray            # int64 ns
     pose: np.ndarray              # (N, 3) GT frame in the local ENU plane (origin enu_origin)
     body_velocity: np.ndarray     # (N, 2) GT frame
@@ -131,6 +172,12 @@ class Truth:
     utm_origin_en: tuple             # UTM (easting, northing) of the route's start point
     calib: Calibration
     start_count: int
+    slip_kind: np.ndarray            # (N,) int8: index into ogfg.sim.SLIP_KINDS (slip_flag = slip_kind != 0)
+    altitude: np.ndarray             # (N,) m: absolute altitude of the GT frame origin
+    pitch: np.ndarray                # (N,) rad: the vehicle body's pitch, nose up (0 when flat)
+    roll: np.ndarray                 # (N,) rad: the vehicle body's roll, left side up (0 when flat)
+    grade: np.ndarray                # (N,) road grade along the direction of travel (rise per metre)
+    body_rate: np.ndarray            # (N, 3) rad/s: true angular rate of the GT frame about its axes
 
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -153,31 +200,68 @@ class SimResult:
         return self.truth.calib
 
 
+def rpy_from_rotation(C: np.ndarray):
+    """(roll, pitch, heading) with ``rot_enu_sensor(roll, pitch, heading) == C`` (N, 3, 3) (the
+    devkit's convention, pyboreas ``rotToYawPitchRoll``)."""
+    roll = np.arctan2(C[:, 1, 2], C[:, 2, 2])
+    pitch = np.arctan2(-C[:, 0, 2], np.hypot(C[:, 1, 2], C[:, 2, 2]))
+    heading = np.arctan2(C[:, 0, 1], C[:, 0, 0])
+    roll = np.where(np.abs(roll) > np.pi - 1e-12, np.pi, roll)       # +pi, never -pi
+    return roll, pitch + 0.0, heading
+
+
+def sensor_poses(ps: PoseSamples, T_A_S: np.ndarray) -> np.ndarray:
+    """(N, 12) Boreas pose columns (easting, northing, altitude, vel_east, vel_north, vel_up, roll,
+    pitch, heading, angvel_z, angvel_y, angvel_x) of a sensor rigidly attached to the GT frame
+    (``T_A_S`` 4x4, its pose in the GT frame): ``C_enu_S = C_enu_A R``, position + ``C_enu_A t``,
+    velocity + ``w x (C_enu_A t)``, body rates ``R^T w_A``."""
+    C_A = ps.rotation()
+    R, t = np.asarray(T_A_S[:3, :3], float), np.asarray(T_A_S[:3, 3], float)
+    C = C_A @ R
+    lever = C_A @ t
+    pos = np.column_stack([ps.en, ps.alt]) + lever
+    w_world = np.einsum("nij,nj->ni", C_A, ps.w_body)
+    vel = ps.v_world + np.cross(w_world, lever)
+    angvel = ps.w_body @ R              # R^T w for each row: body rates about the sensor's axes
+    roll, pitch, heading = rpy_from_rotation(C)
+    return np.column_stack([pos, vel, roll, pitch, heading, angvel[:, 2], angvel[:, 1], angvel[:, 0]])
+
+
 def _hermite(t, y, dy, tq):
     return CubicHermiteSpline(t, y, dy, axis=0)(tq)
 
 
-def sample_gt(t_rel, motion: Motion, en0, stamps, t0_ns) -> PoseSamples:
-    """GT frame at arbitrary stamps inside the grid (cubic Hermite with the exact derivatives)."""
+def sample_gt(t_rel, g3: Frame3D, omega, en0, stamps, t0_ns) -> PoseSamples:
+    """GT frame at arbitrary stamps inside the grid (cubic Hermite with the exact derivatives for
+    position, yaw (``omega`` = its rate), altitude, pitch and roll; linear for the rates)."""
     tq = (np.asarray(stamps, np.int64) - t0_ns) * 1e-9
-    g = motion.gt
-    xy = _hermite(t_rel, g.xy, g.v_world, tq)
-    yaw = _hermite(t_rel, g.yaw, motion.omega, tq)
-    v = np.column_stack([np.interp(tq, t_rel, g.v_world[:, 0]), np.interp(tq, t_rel, g.v_world[:, 1])])
-    a = np.column_stack([np.interp(tq, t_rel, g.a_body[:, 0]), np.interp(tq, t_rel, g.a_body[:, 1])])
-    return PoseSamples(np.asarray(stamps, np.int64), np.asarray(en0, float) + xy, yaw, v,
-                       np.interp(tq, t_rel, motion.omega), a)
+    xy = _hermite(t_rel, g3.xyz[:, :2], g3.v_world[:, :2], tq)
+    yaw = _hermite(t_rel, g3.yaw, omega, tq)
+
+    def lin(a):
+        return np.column_stack([np.interp(tq, t_rel, a[:, k]) for k in range(a.shape[1])])
+    if g3.flat:
+        alt, pitch, roll = np.full(len(tq), g3.xyz[0, 2]), None, None
+    else:
+        alt = _hermite(t_rel, g3.xyz[:, 2], g3.v_world[:, 2], tq)
+        pitch = _hermite(t_rel, g3.pitch, g3.pitch_rate, tq)
+        roll = _hermite(t_rel, g3.roll, g3.roll_rate, tq)
+    return PoseSamples(np.asarray(stamps, np.int64), np.asarray(en0, float) + xy, alt, yaw, pitch, roll,
+                       g3.yaw_off, lin(g3.v_world), lin(g3.w_body), lin(g3.a_body))
 
 
 def simulate(scenario: str | None = None, route: str | None = None, seed: int | None = None,
              duration_s: float | None = None, length_m: float | None = None,
-             config: SimConfig | None = None, **overrides) -> SimResult:
-    """Simulate one drive. ``scenario``: 'nominal' | 'snow' | 'drift'; ``route``: 'suburbs' |
+             config: SimConfig | None = None, preset: str | None = None, **overrides) -> SimResult:
+    """Simulate one drive. ``scenario``: one of :data:`ogfg.sim.SCENARIOS`; ``route``: 'suburbs' |
     'campus' | 'boreas:SEQ_DIR' (or a pose file); ``duration_s`` / ``length_m`` crop the route
     (default: suburbs 600 s, campus two laps, Boreas the whole sequence). Everything else comes
-    from ``config`` (a :class:`SimConfig`, default ``SimConfig()``); arguments that are not None
-    and ``overrides`` (SimConfig field names, e.g. ``encoder=EncoderParams(...)``) replace its fields."""
-    cfg = config or SimConfig()
+    from ``config`` (a :class:`SimConfig`, default ``SimConfig()``) or ``preset`` (a name of
+    :data:`ogfg.sim.presets.PRESETS`: ``SimConfig.preset(name)``); arguments that are not None and
+    ``overrides`` (SimConfig field names, e.g. ``encoder=EncoderParams(...)``) replace its fields."""
+    if config is not None and preset is not None:
+        raise TypeError("simulate: pass config or preset, not both")
+    cfg = config or (SimConfig.preset(preset) if preset is not None else SimConfig())
     given = {k: v for k, v in (("scenario", scenario), ("route", route), ("seed", seed),
                                ("duration_s", duration_s), ("length_m", length_m)) if v is not None}
     unknown = set(overrides) - set(SimConfig.__dataclass_fields__)
@@ -188,48 +272,81 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
     cfg.seed = int(cfg.seed)
     dt = 1.0 / cfg.imu.rate_hz
     dt_ns = int(round(dt * 1e9))
-    # spawn(6)[:5] == spawn(5): the sixth stream (GT noise) leaves the older five unchanged
-    r_route, r_slip, r_imu, r_enc, r_stamps, r_gt = [np.random.default_rng(s)
-                                                     for s in np.random.SeedSequence(cfg.seed).spawn(6)]
+    # spawn(9)[:6] == spawn(6): the later streams leave the older ones unchanged
+    (r_route, r_slip, r_imu, r_enc, r_stamps, r_gt, r_terrain, r_imu_err,
+     r_vib) = [np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(9)]
     rt = routes_mod.make_route(cfg.route, r_route, cfg.duration_s, cfg.length_m, dt=dt, **cfg.route_options)
     ps: PathState = path_state(rt)
-    slip: Slip = make_slip(cfg.scenario, ps, r_slip, cfg.drift, cfg.snow)
-    mo = kinematics(ps, cfg.vehicle, slip.beta_dot)
+    slip: Slip = make_slip(cfg.scenario, ps, r_slip, cfg.drift, cfg.snow, cfg.lock, cfg.spin)
+    beta_dot = slip.beta_dot
+    if cfg.vehicle.rear_compliance:            # tyre cornering compliance: beta = c * lateral acceleration
+        beta_dot = beta_dot + np.gradient(cfg.vehicle.rear_compliance * ps.u * ps.omega_path, dt)
+    mo = kinematics(ps, cfg.vehicle, beta_dot)
     n = len(rt.t)
     t_rel = rt.t
     stamps = rt.t0_ns + np.arange(n, dtype=np.int64) * dt_ns
+    yaw_off = float(cfg.vehicle.T_V_A[2])
+    if cfg.flat:
+        tilt = None
+        g3, wheel_ground = flat_frame(mo, rt.altitude, yaw_off), mo.wheel_ground
+    else:
+        tilt = body_tilt(ps, mo.psi, road_profile(rt, cfg.terrain, r_terrain), cfg.terrain, cfg.suspension,
+                         rt.altitude)
+        g3, wheel_ground = tilted_motion(ps, mo, cfg.vehicle, tilt)
 
     # wheel: rolling speed = (1 + ratio) ground + add; distance rolled
-    g_long = mo.wheel_ground[:, 0]
+    g_long = wheel_ground[:, 0]
     rolling = (1.0 + slip.long_ratio) * g_long + slip.long_add
     wheel_dist = cumtrapz(rolling, dt)
 
-    # IMU (= GT stamps)
-    gyro, accel, bg, ba = imu_measurements(r_imu, mo.omega, mo.gt.a_body, dt, cfg.imu)
+    # IMU (the GT stamps, late by time_offset_s)
+    f_true = g3.a_body + G0 * g3.C[:, 2, :] if cfg.imu.gravity else g3.a_body       # C^T [0, 0, g] = g C[2, :]
+    gyro, accel, bg, ba = imu_measurements(r_imu, g3.w_body, f_true, dt, cfg.imu, r_imu_err, r_vib, np.abs(ps.u))
+    gravity_imu = G0 * g3.C[:, 2, :]
+    if cfg.imu.mounted:
+        gravity_imu = gravity_imu @ rpy_matrix(cfg.imu.mount_rpy)
+    imu_stamps = stamps + int(round(cfg.imu.time_offset_s * 1e9))
 
-    # encoder
+    # encoder (counts at the true sample times; stamps late by time_offset_s)
     mpc = true_m_per_count(r_enc, cfg.encoder)
-    enc_stamps = jittered_stamps(r_stamps, stamps[0], stamps[-1], cfg.encoder.rate_hz, cfg.encoder.jitter_s,
-                                 offset_s=0.5 / cfg.encoder.rate_hz)
-    d_enc = _hermite(t_rel, wheel_dist, rolling, (enc_stamps - rt.t0_ns) * 1e-9)
+    enc_true = jittered_stamps(r_stamps, stamps[0], stamps[-1], cfg.encoder.rate_hz, cfg.encoder.jitter_s,
+                               offset_s=0.5 / cfg.encoder.rate_hz)
+    k = cfg.encoder.tyre_growth
+    if k:       # centrifugal tyre growth: the wheel turns less per metre at speed
+        rolling_enc = rolling / (1.0 + k * (rolling / 30.0) ** 2)
+        dist_enc = cumtrapz(rolling_enc, dt)
+    else:
+        rolling_enc, dist_enc = rolling, wheel_dist
+    d_enc = _hermite(t_rel, dist_enc, rolling_enc, (enc_true - rt.t0_ns) * 1e-9)
     counts = encoder_counts(r_enc, d_enc, mpc, cfg.encoder)
+    enc_stamps = enc_true + int(round(cfg.encoder.time_offset_s * 1e9))
 
-    # pose files' stamps (integer microseconds), inside the encoder span
-    lo = (int(enc_stamps[0]) // 1000 + 1) * 1000
-    hi = (int(enc_stamps[-1]) // 1000) * 1000
+    # pose files' stamps (integer microseconds), inside the (true) encoder span
+    lo = (int(enc_true[0]) // 1000 + 1) * 1000
+    hi = (int(enc_true[-1]) // 1000) * 1000
     radar_st = jittered_stamps(r_stamps, lo, hi, cfg.radar_rate_hz, cfg.pose_jitter_s, 0.06, unit_ns=1000)
     lidar_st = jittered_stamps(r_stamps, lo, hi, cfg.lidar_rate_hz, cfg.pose_jitter_s, 0.02, unit_ns=1000)
 
     # absolute positions and the local ENU origin (as the reader picks it: the first GT row, rounded)
-    en_grid = np.asarray(rt.origin_en, float) + mo.gt.xy
+    en_grid = np.asarray(rt.origin_en, float) + g3.xyz[:, :2]
     origin = tuple(float(v) for v in np.round(en_grid[0]))
     xy_local = en_grid - np.asarray(origin)
-    gt_traj = Trajectory(stamps, np.column_stack([xy_local, se2.wrap(mo.gt.yaw)]), frame="applanix", world="enu",
+    if cfg.flat:
+        theta, v_body, yaw_rate, a_body2 = se2.wrap(mo.gt.yaw), mo.gt.v_body, mo.omega, mo.gt.a_body
+    else:       # the planar projection the Boreas reader makes of the files
+        theta = np.arctan2(g3.C[:, 1, 0], g3.C[:, 0, 0])
+        v_body = np.einsum("nji,nj->ni", g3.C, g3.v_world)[:, :2]
+        yaw_rate, a_body2 = g3.w_body[:, 2], g3.a_body[:, :2]
+    gt_traj = Trajectory(stamps, np.column_stack([xy_local, theta]), frame="applanix", world="enu",
                          meta={"enu_origin": origin, "source": "simulator"})
     # GT velocity / yaw-rate errors (zero by default: then the arrays are the exact ones, bit for bit)
     dv, dw = gt_noise(r_gt, n, dt, cfg.gt_noise)
-    gt_v_body, gt_omega = mo.gt.v_body + dv, mo.omega + dw
-    gt_v_world = mo.gt.v_world + se2.rotate(mo.gt.yaw, dv)
+    gt_v_body, gt_omega = v_body + dv, yaw_rate + dw
+    if cfg.flat:
+        gt_v_world = np.column_stack([mo.gt.v_world + se2.rotate(mo.gt.yaw, dv), np.zeros(n)])
+    else:
+        gt_v_world = g3.v_world + g3.C[:, :, 0] * dv[:, :1] + g3.C[:, :, 1] * dv[:, 1:]
+    gt_w_body = np.column_stack([g3.w_body[:, :2], gt_omega])
     gt = GroundTruth(gt_traj, gt_v_body, gt_omega,
                      source="simulator" + (" (with GT velocity / yaw-rate noise)" if cfg.gt_noise.enabled else ""))
 
@@ -237,31 +354,53 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
     T_gt_radar = planar_extrinsic(T_A_R)
     calib = Calibration(mpc, tuple(cfg.vehicle.T_gt_wheel), T_gt_radar,
                         notes=f"TRUE calibration of the simulated vehicle (seed {cfg.seed})")
-    radar = sample_gt(t_rel, mo, rt.origin_en, radar_st, rt.t0_ns)
-    lidar = sample_gt(t_rel, mo, rt.origin_en, lidar_st, rt.t0_ns)
-    radar_twin = se2.compose(np.column_stack([radar.en - np.asarray(origin), radar.yaw]), np.asarray(T_gt_radar))
+    radar = sample_gt(t_rel, g3, mo.omega, rt.origin_en, radar_st, rt.t0_ns)
+    lidar = sample_gt(t_rel, g3, mo.omega, rt.origin_en, lidar_st, rt.t0_ns)
+    if cfg.flat:
+        radar_twin = se2.compose(np.column_stack([radar.en - np.asarray(origin), radar.yaw]), np.asarray(T_gt_radar))
+    else:       # as the reader makes it of radar_poses.csv: sensor position, devkit yaw (= heading)
+        P = sensor_poses(radar, T_A_R)
+        radar_twin = np.column_stack([P[:, :2] - np.asarray(origin), P[:, 8]])
     gt_radar = Trajectory(radar_st, radar_twin, frame="radar", world="enu", meta={"enu_origin": origin})
 
-    gt_dist = cumtrapz(np.linalg.norm(mo.gt.v_world, axis=1), dt)
-    truth = Truth(stamps, gt_traj.poses.copy(), mo.gt.v_body.copy(), mo.omega.copy(), mo.gt.a_body.copy(),
-                  bg, ba, slip.flag.copy(), rolling - g_long, mo.wheel_ground[:, 1].copy(), mo.beta.copy(),
-                  g_long.copy(), rolling, wheel_dist, gt_dist, origin, tuple(rt.origin_en), calib, int(counts[0]))
+    gt_dist = cumtrapz(np.linalg.norm(mo.gt.v_world if cfg.flat else g3.v_world, axis=1), dt)
+    zeros = np.zeros(n)
+    truth = Truth(stamps, gt_traj.poses.copy(), v_body.copy(), yaw_rate.copy(), a_body2.copy(),
+                  bg, ba, slip.flag.copy(), rolling - g_long, wheel_ground[:, 1].copy(), mo.beta.copy(),
+                  g_long.copy(), rolling, wheel_dist, gt_dist, origin, tuple(rt.origin_en), calib, int(counts[0]),
+                  slip.kind.copy(), g3.xyz[:, 2].copy(), zeros if tilt is None else tilt.pitch.copy(),
+                  zeros.copy() if tilt is None else tilt.roll.copy(), zeros.copy() if tilt is None else tilt.grade.copy(),
+                  g3.w_body.copy())
 
     name = f"sim-{cfg.scenario}-{cfg.route.split(':')[0]}-seed{cfg.seed}"
     enc = EncoderData(enc_stamps, counts, source="simulator: encoder")
-    imu = ImuData(stamps, gyro, accel, source="simulator: imu")
+    imu = ImuData(imu_stamps, gyro, accel, source="simulator: imu")
+    imu_meta = {"gravity_included": bool(cfg.imu.gravity), "mount_rpy_rad": [float(v) for v in cfg.imu.mount_rpy],
+                "time_offset_s": float(cfg.imu.time_offset_s),
+                "frame": "the GT (Applanix) frame" if not cfg.imu.mounted else
+                         "the GT frame rotated by mount_rpy: v_imu = C_gt_imu^T v_gt, C_gt_imu = Rz(y) Ry(p) Rx(r)"}
     drive = Drive(enc, imu, calib, gt, name, radar_st.copy(), gt_radar, truth.as_dict(),
                   {"encoder": "simulator", "gyro": "simulator", "gt": "simulator", "calibration": "true (simulator)"},
                   {"enu_origin": origin, "simulated": True, "scenario": cfg.scenario, "route": cfg.route,
-                   "seed": cfg.seed, "episodes": slip.episodes})
-    streams = {"imu_stamps": stamps, "gyro": gyro, "accel": accel,
+                   "seed": cfg.seed, "episodes": slip.episodes, "accel_gravity_removed": not cfg.imu.gravity})
+    streams = {"imu_stamps": imu_stamps, "gyro": gyro, "accel": accel, "gravity_imu": gravity_imu,
                "enc_stamps": enc_stamps, "counts_raw": np.mod(counts, COUNTER_MODULUS),
-               "gt": PoseSamples(stamps, en_grid, mo.gt.yaw, gt_v_world, gt_omega, mo.gt.a_body),
-               "radar": radar, "lidar": lidar, "altitude": rt.altitude}
-    meta = {"scenario": cfg.scenario, "route": cfg.route, "seed": cfg.seed, "name": name,
+               "gt": PoseSamples(stamps, en_grid, g3.xyz[:, 2], g3.yaw, g3.pitch, g3.roll, yaw_off, gt_v_world,
+                                 gt_w_body, g3.a_body),
+               "radar": radar, "lidar": lidar}
+    meta = {"scenario": cfg.scenario, "route": cfg.route, "seed": cfg.seed, "name": name, "preset": cfg.preset_name,
             "duration_s": float(rt.duration_s), "length_m": float(ps.sigma[-1]),
-            "gt_length_m": float(gt_dist[-1]), "route_meta": _plain(rt.meta),
+            "gt_length_m": float(gt_dist[-1]), "route_meta": _plain(rt.meta), "flat": cfg.flat,
             "n_episodes": len(slip.episodes), "true_calibration": calib.to_dict(),
             "start_count": int(counts[0]), "enu_origin": list(origin), "t0_ns": int(stamps[0]),
-            "episode_times": "t_start / t_end in seconds since t0_ns (the first GT / IMU stamp)"}
+            "imu": imu_meta, "encoder": {"time_offset_s": float(cfg.encoder.time_offset_s),
+                                         "tyre_growth": float(cfg.encoder.tyre_growth)},
+            "episode_times": "t_start / t_end in seconds since t0_ns (the first GT stamp)"}
+    if tilt is not None:
+        meta["terrain"] = {"altitude_range_m": [float(tilt.altitude.min()), float(tilt.altitude.max())],
+                           "max_abs_grade": float(np.abs(tilt.grade).max()),
+                           "max_abs_pitch_deg": float(np.degrees(np.abs(tilt.pitch).max())),
+                           "max_abs_roll_deg": float(np.degrees(np.abs(tilt.roll).max())),
+                           "path_length_3d_m": float(cumtrapz(np.linalg.norm(g3.v_world, axis=1), dt)[-1]),
+                           "path_length_2d_m": float(cumtrapz(np.linalg.norm(g3.v_world[:, :2], axis=1), dt)[-1])}
     return SimResult(drive, truth, cfg, rt, slip.episodes, streams, meta)

@@ -1,4 +1,8 @@
-"""Vehicle kinematics: route + side slip -> the motion of every frame on the car (planar, flat ground).
+"""Vehicle kinematics: route + side slip -> the motion of every frame on the car.
+
+Planar on flat ground by default; with terrain or suspension (:mod:`.terrain`) the same planar
+motion gets an altitude and a body tilt and :func:`tilted_motion` gives the 3-D motion of the GT
+frame and the wheel (see "3-D" below).
 
 Frames (all z-up except the radar, see ``boreas_writer``):
 
@@ -15,6 +19,23 @@ Frames (all z-up except the radar, see ``boreas_writer``):
 For a point ``r`` of V: ``v = v_V + omega x r``; accelerations are the time derivatives of the
 world-frame velocities (second-order central differences on the 200 Hz grid), rotated into the
 body. Integrals (distance, heading, position) are trapezoids on the same grid.
+
+**3-D** (:func:`tilted_motion`). The horizontal motion stays the planar one above (the route's
+``sigma`` is the horizontal distance); V's origin climbs the road, ``z = z(sigma)``, ``dz/dt =
+grade |u|``, and the body carries the tilt of :func:`ogfg.sim.terrain.body_tilt`:
+``C_enu_V = Rz(psi) Ry(-pitch) Rx(roll)``. Body rates of V (ZYX Euler kinematics):
+``w_V = [roll' + psi' sin p, -p' cos r + psi' sin r cos p, p' sin r + psi' cos r cos p]`` with
+``psi' = omega`` (so the body-z rate is not the heading rate on slopes or with roll). The GT frame
+sits at ``r_A = (x, y, gt_height_m)`` in V with its planar yaw offset: ``C_enu_A = C_enu_V Rz(yaw_VA)``,
+``p_A = p_V + C_enu_V r_A``, ``v_A = v_V + w x (C_enu_V r_A)``, ``a_A = dv_A/dt``; its gyro truth is
+``Rz(yaw_VA)^T w_V``. The encoder wheel (unsprung) moves on the road surface: its horizontal velocity
+is the planar one, its vertical velocity ``g . v_h`` (``g`` the surface gradient), and it rolls at
+the component along the road-plane forward axis ``x_road ~ [e_x, s_x]`` -- on a grade ``u sqrt(1 +
+grade^2)``, the 3-D path length. Its lateral ground velocity is the component along
+``y_road = n x x_road`` (``n`` the road normal).
+
+Rotations: :func:`rot_x`, :func:`rot_y`, :func:`rot_z` are active (N, 3, 3) rotations (they rotate
+vectors counter-clockwise about the axis); ``C_a_b`` maps coordinates in frame b to frame a.
 """
 from __future__ import annotations
 
@@ -42,9 +63,18 @@ def cumtrapz(y, dt):
 class VehicleParams:
     """Geometry of the simulated car. ``T_gt_wheel``: planar pose of the encoder wheel frame in the
     Applanix (GT) frame [m, m, rad]; ``half_track_m``: lateral distance of the wheel from the
-    rear-axle centre (the point that follows the route)."""
+    rear-axle centre (the point that follows the route); ``gt_height_m``: height of the GT origin
+    above the rear-axle centre (matters only with tilt; the Boreas Applanix sits ~1.6 m above the
+    wheel); ``rear_compliance``: rear-axle slip angle per m/s^2 of lateral acceleration [rad per
+    m/s^2] (tyre cornering compliance: the rear axle drifts outward in every turn, beta = compliance
+    * u * kappa |u|; 0 = rigid tyres).
+
+    Rear-axle cornering compliance of a passenger car is ~ W_r / C_alpha_r = 3-6 deg per g (tyre
+    cornering coefficient 0.15-0.3 per deg of slip angle: 0.3-0.6 deg per m/s^2)."""
     T_gt_wheel: tuple = DEFAULT_T_APPLANIX_WHEEL
     half_track_m: float = 0.80
+    gt_height_m: float = 0.0
+    rear_compliance: float = 0.0
 
     @property
     def T_V_W(self):
@@ -53,6 +83,46 @@ class VehicleParams:
     @property
     def T_V_A(self):
         return se2.compose(self.T_V_W, se2.inverse(np.asarray(self.T_gt_wheel, float)))
+
+
+def rot_z(a):
+    a = np.asarray(a, float)
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros(a.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def rot_y(a):
+    a = np.asarray(a, float)
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros(a.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 2], R[..., 2, 0], R[..., 2, 2], R[..., 1, 1] = c, s, -s, c, 1.0
+    return R
+
+
+def rot_x(a):
+    a = np.asarray(a, float)
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros(a.shape + (3, 3))
+    R[..., 1, 1], R[..., 1, 2], R[..., 2, 1], R[..., 2, 2], R[..., 0, 0] = c, -s, s, c, 1.0
+    return R
+
+
+def rpy_matrix(rpy):
+    """3x3 ``Rz(yaw) Ry(pitch) Rx(roll)`` of a (roll, pitch, yaw) triple [rad] (a mounting rotation)."""
+    r, p, y = (float(v) for v in rpy)
+    return rot_z(y) @ rot_y(p) @ rot_x(r)
+
+
+def gt_rotation(yaw, pitch=None, roll=None, yaw_off: float = 0.0):
+    """``C_enu_A`` (N, 3, 3) of the GT frame from its yaw (the planar yaw, = psi + yaw_off) and the
+    vehicle's tilt: ``Rz(yaw)`` on flat ground, else ``Rz(psi) Ry(-pitch) Rx(roll) Rz(yaw_off)``."""
+    if pitch is None:
+        return rot_z(yaw)
+    C_VA = rot_z(yaw_off)
+    tilt_A = np.swapaxes(C_VA, -1, -2) @ rot_y(-np.asarray(pitch)) @ rot_x(roll) @ C_VA
+    return rot_z(yaw) @ tilt_A
 
 
 @dataclass
@@ -100,6 +170,76 @@ class Motion:
     gt: RigidPoint           # the Applanix / GT frame
     wheel_ground: np.ndarray  # (N, 2) ground velocity of the wheel contact point in the wheel frame
     xy_V: np.ndarray
+
+
+@dataclass
+class Frame3D:
+    """The GT frame's full motion on the time grid (flat drives: the planar motion embedded).
+    ``xyz``: local ENU x, y (route start = 0) and absolute altitude [m]; ``yaw``: planar yaw
+    (unwrapped, = psi + yaw_off); ``pitch`` / ``roll``: the vehicle's tilt (None: flat) and their
+    rates; ``C``: C_enu_A (:func:`gt_rotation`); ``v_world`` ENU m/s; ``w_body`` body rates about
+    the frame's own axes rad/s; ``a_body`` kinematic acceleration in the frame's axes m/s^2
+    (gravity not included)."""
+    xyz: np.ndarray
+    yaw: np.ndarray
+    pitch: np.ndarray | None
+    roll: np.ndarray | None
+    pitch_rate: np.ndarray | None
+    roll_rate: np.ndarray | None
+    yaw_off: float
+    C: np.ndarray
+    v_world: np.ndarray
+    w_body: np.ndarray
+    a_body: np.ndarray
+
+    @property
+    def flat(self) -> bool:
+        return self.pitch is None
+
+
+def flat_frame(motion: Motion, altitude: float, yaw_off: float) -> Frame3D:
+    """The planar GT motion as a :class:`Frame3D` (z = altitude, no tilt; the planar arrays exactly)."""
+    g = motion.gt
+    n = len(g.yaw)
+    z = np.zeros(n)
+    return Frame3D(np.column_stack([g.xy, np.full(n, float(altitude))]), g.yaw, None, None, None, None,
+                   float(yaw_off), gt_rotation(g.yaw), np.column_stack([g.v_world, z]),
+                   np.column_stack([z, z, motion.omega]), np.column_stack([g.a_body, z]))
+
+
+def tilted_motion(ps: PathState, mo: Motion, vehicle: VehicleParams, tilt) -> tuple[Frame3D, np.ndarray]:
+    """3-D motion of the GT frame and the wheel's ground velocity (module docstring, "3-D").
+    ``tilt``: :class:`ogfg.sim.terrain.Tilt`. Returns (GT frame, wheel ground velocity (N, 2)
+    along the wheel's rolling axis and across it, m/s)."""
+    dt = float(ps.t[1] - ps.t[0])
+    psi, w = mo.psi, mo.omega
+    p, r, dp, dr = tilt.pitch, tilt.roll, tilt.pitch_rate, tilt.roll_rate
+    sp, cp, sr, cr = np.sin(p), np.cos(p), np.sin(r), np.cos(r)
+    w_V = np.column_stack([dr + w * sp, -dp * cr + w * sr * cp, dp * sr + w * cr * cp])
+    C_V = rot_z(psi) @ rot_y(-p) @ rot_x(r)
+    T_V_A = vehicle.T_V_A
+    r_A = np.array([T_V_A[0], T_V_A[1], vehicle.gt_height_m])
+    lever = C_V @ r_A
+    w_world = np.einsum("nij,nj->ni", C_V, w_V)
+    v_V = np.column_stack([ps.u * np.cos(ps.chi), ps.u * np.sin(ps.chi), tilt.grade * np.abs(ps.u)])
+    v_A = v_V + np.cross(w_world, lever)
+    xyz = np.column_stack([ps.xy, tilt.altitude]) + lever
+    yaw_A = psi + float(T_V_A[2])
+    C_A = gt_rotation(yaw_A, p, r, float(T_V_A[2]))
+    a_body = np.einsum("nji,nj->ni", C_A, np.gradient(v_A, dt, axis=0))
+    w_A = w_V @ rot_z(float(T_V_A[2]))                 # Rz(yaw_VA)^T w_V, row-wise
+    gt = Frame3D(xyz, yaw_A, p, r, dp, dr, float(T_V_A[2]), C_A, v_A, w_A, a_body)
+    # the wheel on the road surface
+    v_h = se2.rotate(psi, mo.wheel_ground)
+    g = tilt.gradient
+    ex = np.column_stack([np.cos(psi), np.sin(psi)])
+    sx = np.sum(g * ex, axis=1)
+    v3 = np.column_stack([v_h, np.sum(g * v_h, axis=1)])
+    x_road = np.column_stack([ex, sx]) / np.sqrt(1 + sx * sx)[:, None]
+    nrm = np.column_stack([-g, np.ones(len(g))]) / np.sqrt(1 + np.sum(g * g, axis=1))[:, None]
+    y_road = np.cross(nrm, x_road)
+    wheel = np.column_stack([np.sum(v3 * x_road, axis=1), np.sum(v3 * y_road, axis=1)])
+    return gt, wheel
 
 
 def rigid_point(ps: PathState, psi, omega, v_V, T_V_P, dt) -> RigidPoint:

@@ -202,3 +202,30 @@ def detect(enc_stamps, counts, m_per_count, imu_stamps, yaw_rate, p: StandstillP
         mask = mask.copy()
         mask[bad] = False
     return Standstill(np.asarray(imu_stamps, np.int64), mask, enc, plausible, rejected)
+
+
+def noise_density(stamps, values, mask, min_run_s: float = 0.5) -> float | None:
+    """White-noise density [unit/sqrt(Hz)] of ``values`` (N,) or (N, k) measured on the standstill
+    samples ``mask``: the robust (MAD) spread of first differences inside runs of at least
+    ``min_run_s`` (differences cancel a slowly varying bias), per axis, RMS over axes, times
+    sqrt(median dt). Engine vibration counts as noise here, as it does for the estimator. None
+    without such runs."""
+    t = np.asarray(stamps, np.int64)
+    v = np.asarray(values, float).reshape(len(t), -1)
+    s, e = runs(mask)
+    if len(t) < 3:
+        return None
+    dt = float(np.median(np.diff(t))) * 1e-9
+    keep = (e - s) * dt >= min_run_s
+    if not keep.any():
+        return None
+    d = np.diff(v, axis=0)
+    same = np.zeros(len(t) - 1, bool)          # differences with both samples inside one long run
+    for a, b in zip(s[keep], e[keep]):         # loop over stops (a handful)
+        same[a:b - 1] = True
+    if same.sum() < 20:
+        return None
+    dd = d[same]
+    sig = 1.4826 * np.median(np.abs(dd - np.median(dd, axis=0)), axis=0) / np.sqrt(2.0)
+    return float(np.sqrt(np.mean(sig ** 2)) * np.sqrt(dt))
+

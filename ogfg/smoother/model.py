@@ -52,14 +52,16 @@ class SmootherOptions:
     gnss: object = None                # None, or (stamps ns (M,), xy (M, 2) in the world, sigma_m) position fixes
     gnss_velocity: object = None       # None, or (stamps ns (M,), v (M, 2) in the world, sigma_mps) velocity fixes
     # wheel / gyro noise (factors.preintegration.StepNoise: densities, independent of the sample rate)
-    sigma_gyro: float = P.StepNoise.sigma_gyro    # gyro white noise [rad/s/sqrt(Hz)]
+    sigma_gyro: float | None = None    # gyro white noise [rad/s/sqrt(Hz)]; None: measured at standstill
+                                       # (ogfg.standstill.noise_density), else StepNoise's default
     sigma_bias_rw: float = 2e-6        # gyro bias random walk [rad/s/sqrt(s)] (MEMS in-run drift ~1e-6)
     sigma_bias0: float = 3e-4          # prior on the first bias around OG's estimate [rad/s]
     sigma_dist: float = P.StepNoise.sigma_dist    # slip-free wheel distance noise density [m/sqrt(m)]
     sigma_lat: float = P.StepNoise.sigma_lat      # lateral wheel noise density [m/sqrt(m)]
     sigma_quant: float | None = None   # encoder quantisation [m] (None: m_per_count / sqrt(12))
     # accelerometer / motion
-    sigma_accel: float = 0.02          # accel white noise incl. vibration [m/s^2/sqrt(Hz)]
+    sigma_accel: float | None = None   # accel white noise incl. vibration and model error [m/s^2/sqrt(Hz)];
+                                       # None: the larger of SIGMA_ACCEL_MIN and the standstill measurement
     sigma_accel_bias_rw: float = 1e-3  # [m/s^2/sqrt(s)]
     sigma_accel_bias0: float = 0.1     # [m/s^2]
     motion_q: float = 2.0              # motion-prior acceleration PSD [m^2/s^3]
@@ -139,8 +141,47 @@ def resolve_options(opt: SmootherOptions, steps: OdometrySteps) -> tuple[Smoothe
     return replace(opt, accel=accel, motion_prior=mp and not accel), notes
 
 
+#: the accelerometer factor's noise floor [m/s^2/sqrt(Hz)]: besides white noise it absorbs what the
+#: planar model leaves out (lever arms, tilt-filter and grade errors, road vibration while driving), none
+#: of which a standstill shows
+SIGMA_ACCEL_MIN = 0.02
+
+
+def measured_noise(opt: SmootherOptions, drive: Drive, steps: OdometrySteps) -> tuple[SmootherOptions, list[str]]:
+    """``sigma_gyro`` / ``sigma_accel`` left at None are measured on the drive's standstill samples
+    (:func:`ogfg.standstill.noise_density`: a real robot's gyro is 4x noisier than a car IMU's datasheet
+    value, and trusting the datasheet made the covariances 100x overconfident)."""
+    from dataclasses import replace
+
+    from ..standstill import noise_density
+    notes = []
+    st = steps.standstill
+    mask = st.mask if st is not None else np.zeros(len(drive.imu), bool)
+    yaw = steps.alignment.yaw_rate if steps.alignment is not None else drive.imu.yaw_rate
+    if opt.sigma_gyro is None:
+        g = noise_density(drive.imu.stamps, yaw, mask)
+        if g is None:
+            g = P.StepNoise.sigma_gyro
+            notes.append(f"no standstill of >= 0.5 s: gyro noise density assumed {g:.1e} rad/s/sqrt(Hz)")
+        else:
+            g = max(g, 1e-6)
+            notes.append(f"gyro noise density measured at standstill: {g:.2e} rad/s/sqrt(Hz)")
+        opt = replace(opt, sigma_gyro=g)
+    if opt.sigma_accel is None:
+        a = None
+        if opt.accel and steps.alignment is not None and steps.alignment.accel_gt is not None:
+            a = noise_density(drive.imu.stamps, steps.alignment.accel_gt, mask)
+        opt = replace(opt, sigma_accel=max(SIGMA_ACCEL_MIN, a or 0.0))
+        if a is not None:
+            notes.append(f"accelerometer noise density measured at standstill: {a:.2e} m/s^2/sqrt(Hz) "
+                         f"(factor uses {opt.sigma_accel:.2e}, floor {SIGMA_ACCEL_MIN})")
+    return opt, notes
+
+
 def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | None = None) -> Model:
     opt, notes = resolve_options(options or SmootherOptions(), steps)
+    opt, noise_notes = measured_noise(opt, drive, steps)
+    notes = noise_notes + notes
     red = redundancy_sources(opt, drive)
     extra = []
     if opt.gnss is not None:

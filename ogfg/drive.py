@@ -30,6 +30,13 @@ from .trajectory import Trajectory
 # Boreas defaults (documented in the README): ~1916 counts per metre on the rear-left wheel,
 # which sits ~0.81 m left of and ~0.46 m behind the Applanix origin (Applanix x right, y forward),
 # rolling along the Applanix +y axis.
+#: kinds of wheel slip, as the smoother reports them (``slip.csv``) and the simulator labels them
+#: (``Drive.truth['slip_kind']`` holds indices into this tuple): ``longitudinal`` (the wheel rolls
+#: somewhat faster or slower than the ground: snow, ice), ``lateral`` (the wheel moves sideways:
+#: drift), ``lock`` (the wheel stands while the vehicle moves), ``spin`` (the wheel turns at least
+#: twice as fast as the ground under it, e.g. while the vehicle stands)
+SLIP_KINDS = ("none", "longitudinal", "lateral", "lock", "spin")
+
 BOREAS_M_PER_COUNT = 0.00052209
 BOREAS_T_APPLANIX_WHEEL = (-0.81, -0.46, np.pi / 2)
 

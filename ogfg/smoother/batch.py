@@ -62,6 +62,67 @@ class SmootherResult:
                 return e * e > g.chi2
         return np.zeros(len(self.model.pre), dtype=bool)
 
+    def slip_kinds(self) -> np.ndarray:
+        """(K,) int8 index into :data:`ogfg.drive.SLIP_KINDS` per interval (0 where not flagged): see
+        :func:`classify_slip`."""
+        K = len(self.model.pre)
+        U = self.state.U[:K] if "U" in self.model.problem.layout.offset else np.zeros((K, 2))
+        rolling, ground = wheel_speeds(self)
+        return classify_slip(self.slip_flags(), rolling, ground, U)
+
+    def standstill_rejected(self) -> np.ndarray:
+        """(K,) True where the interval's zero-velocity or zero-rate factor (a detected standstill) lies
+        beyond its 99 % gate at the solution: the standstill was probably wrong."""
+        K = len(self.model.pre)
+        out = np.zeros(K, bool)
+        for g in self.model.problem.groups:
+            if g.name in ("zero_velocity", "zero_rate"):
+                e = np.linalg.norm(g.whitened(self.state, False)[0], axis=1)
+                k = np.minimum(g.kf[e * e > g.chi2], K - 1)
+                out[k] = True
+        return out
+
+
+LOCK_WHEEL_MPS = 0.1      # a locked wheel rolls slower than this ...
+LOCK_GROUND_MPS = 1.0     # ... while the ground under it moves faster than this [m/s]
+SPIN_WHEEL_MPS = 0.3      # a spinning wheel rolls faster than this and at least twice the ground speed
+LATERAL_MPS = 0.3         # lateral slip: the wheel moves sideways faster than this [m/s] ...
+LATERAL_SHARE = 0.3       # ... and at least this share of its forward slip
+
+
+def wheel_speeds(result: "SmootherResult") -> tuple[np.ndarray, np.ndarray]:
+    """(K,) wheel rolling speed (encoder distance / duration) and (K,) the estimated ground speed of the
+    wheel point along its rolling axis (state velocity + yaw rate x lever arm), both m/s, per interval."""
+    m = result.model
+    pre = m.pre
+    dist = np.add.reduceat(m.steps.d[m.kf[0]:m.kf[-1]], m.kf[:-1] - m.kf[0])
+    rolling = dist / np.maximum(pre.duration, 1e-9)
+    if "V" not in m.problem.layout.offset:
+        return rolling, np.full(len(pre), np.nan)
+    K = len(pre)
+    omega = (np.add.reduceat(m.steps.dtheta_raw[m.kf[0]:m.kf[-1]], m.kf[:-1] - m.kf[0])
+             / np.maximum(pre.duration, 1e-9)) - result.state.B[:K]
+    px, py, yw = m.T_gw
+    V = 0.5 * (result.state.V[:K] + result.state.V[1:K + 1])
+    v_pt = V + omega[:, None] * np.array([-py, px])
+    ground = v_pt @ np.array([np.cos(yw), np.sin(yw)])
+    return rolling, ground
+
+
+def classify_slip(flags, rolling, ground, slip) -> np.ndarray:
+    """(K,) int8 index into :data:`ogfg.drive.SLIP_KINDS` for flagged intervals (0 elsewhere): lock
+    (wheel < LOCK_WHEEL_MPS while the ground moves > LOCK_GROUND_MPS), spin (wheel > SPIN_WHEEL_MPS and
+    at least twice the ground speed), lateral (|u_lat| above LATERAL_MPS and LATERAL_SHARE of |u_long|:
+    a drift slows the wheel too), else longitudinal."""
+    from ..drive import SLIP_KINDS
+    code = {k: i for i, k in enumerate(SLIP_KINDS)}
+    aw, ag = np.abs(rolling), np.abs(np.nan_to_num(ground, nan=0.0))
+    lat = (np.abs(slip[:, 1]) > LATERAL_MPS) & (np.abs(slip[:, 1]) > LATERAL_SHARE * np.abs(slip[:, 0]))
+    out = np.where(lat, code["lateral"], code["longitudinal"])
+    out = np.where((aw > SPIN_WHEEL_MPS) & (aw >= 2 * ag), code["spin"], out)
+    out = np.where((aw < LOCK_WHEEL_MPS) & (ag > LOCK_GROUND_MPS), code["lock"], out)
+    return np.where(flags, out, code["none"]).astype(np.int8)
+
 
 def observability_report(model: Model) -> list[str]:
     red = model.redundancy

@@ -1,9 +1,14 @@
 """What ``ogfg smooth`` writes besides the OG-style files: slip table, bias, covariances, metrics.
 
-* ``slip.csv``: per keyframe interval ``stamp_ns, t_s, weight, flag, slip_long_mps, slip_lat_mps``
-  (+ ``true_flag, true_slip_long_mps, true_slip_lat_mps`` for simulated drives). ``weight`` is the
-  final robust/GNC weight of the interval's slip prior (1: consistent, -> 0: slipping); ``flag``:
-  the slip residual lies beyond the 99 % chi-square gate (Cauchy weight < 0.5, GNC weight < 0.25).
+* ``slip.csv``: per keyframe interval ``stamp_ns, t_s, weight, flag, kind, slip_long_mps,
+  slip_lat_mps, wheel_speed_mps, ground_speed_mps, standstill, standstill_rejected`` (+ ``true_flag,
+  true_slip_long_mps, true_slip_lat_mps, true_kind`` for simulated drives). ``weight`` is the final
+  robust/GNC weight of the interval's slip prior (1: consistent, -> 0: slipping); ``flag``: the slip
+  residual lies beyond the 99 % chi-square gate (Cauchy weight < 0.5, GNC weight < 0.25); ``kind``:
+  lock / spin / lateral / longitudinal (:func:`ogfg.smoother.batch.classify_slip`; empty = none);
+  ``wheel_speed_mps``: the encoder's rolling speed, ``ground_speed_mps``: the estimated ground speed
+  of the wheel point along its rolling axis; ``standstill``: the detector said parked,
+  ``standstill_rejected``: its zero-velocity / zero-rate factor lies beyond its gate at the solution.
 * ``bias.csv``: ``stamp_ns, t_s, gyro_bias_rad_s, sigma_rad_s`` (+ ``true_gyro_bias_rad_s``).
 * ``pose_covariance.csv``: keyframe poses (GT frame, odometry world) with their marginal
   covariance ``c_xx c_xy c_xt c_yy c_yt c_tt`` [m^2, m rad, rad^2].
@@ -20,7 +25,8 @@ from scipy.stats import chi2
 
 from factors import se2
 
-from .batch import SmootherResult
+from ..drive import SLIP_KINDS
+from .batch import SmootherResult, wheel_speeds
 
 
 def interval_labels(result: SmootherResult) -> dict | None:
@@ -36,6 +42,11 @@ def interval_labels(result: SmootherResult) -> dict | None:
     csum = np.concatenate([[0], np.cumsum(np.asarray(tr["slip_flag"], bool))])
     n = np.maximum(hi - lo, 1)
     out = {"flag": (csum[hi] - csum[lo]) > 0}
+    if "slip_kind" in tr:                      # the kind with the most samples in the interval
+        kind = np.asarray(tr["slip_kind"], np.int64)
+        counts = np.stack([np.diff(np.concatenate([[0], np.cumsum(kind == c)])[np.stack([lo, hi])], axis=0)[0]
+                           for c in range(1, len(SLIP_KINDS))], axis=1)
+        out["kind"] = np.where(counts.max(axis=1) > 0, 1 + np.argmax(counts, axis=1), 0).astype(np.int8)
     for k in ("slip_long", "slip_lat"):
         c = np.concatenate([[0.0], np.cumsum(np.asarray(tr[k], float))])
         out[k] = (c[hi] - c[lo]) / n
@@ -47,13 +58,37 @@ def slip_table(result: SmootherResult) -> dict:
     st = result.model.stamps[:-1]
     U = result.state.U[:K] if "U" in result.model.problem.layout.offset else np.zeros((K, 2))
     w = result.slip_weights()
+    rolling, ground = wheel_speeds(result)
     cols = {"stamp_ns": st, "t_s": (st - st[0]) * 1e-9, "weight": w, "flag": result.slip_flags().astype(int),
-            "slip_long_mps": U[:, 0], "slip_lat_mps": U[:, 1]}
+            "kind": np.array(SLIP_KINDS, dtype=object)[result.slip_kinds()],
+            "slip_long_mps": U[:, 0], "slip_lat_mps": U[:, 1], "wheel_speed_mps": rolling,
+            "ground_speed_mps": ground, "standstill": result.model.still.astype(int),
+            "standstill_rejected": result.standstill_rejected().astype(int)}
     lab = interval_labels(result)
     if lab is not None:
         cols.update({"true_flag": lab["flag"].astype(int), "true_slip_long_mps": lab["slip_long"],
                      "true_slip_lat_mps": lab["slip_lat"]})
+        if "kind" in lab:
+            cols["true_kind"] = np.array(SLIP_KINDS, dtype=object)[lab["kind"]]
     return cols
+
+
+def kind_scores(kinds: np.ndarray, true_kinds: np.ndarray) -> dict:
+    """Per true slip kind: how many intervals, the fraction flagged (recall), and precision / recall /
+    F1 of the intervals classified as that kind."""
+    out = {}
+    for c in range(1, len(SLIP_KINDS)):
+        truth = true_kinds == c
+        det = kinds == c
+        if not truth.any() and not det.any():
+            continue
+        tp = int(np.sum(truth & det))
+        p = tp / max(int(det.sum()), 1)
+        r = tp / max(int(truth.sum()), 1)
+        out[SLIP_KINDS[c]] = {"n_true": int(truth.sum()), "n_classified": int(det.sum()),
+                              "flagged": float(np.mean(kinds[truth] > 0)) if truth.any() else None,
+                              "precision": p, "recall": r, "f1": 2 * p * r / max(p + r, 1e-12)}
+    return out
 
 
 def flag_scores(flags: np.ndarray, labels: np.ndarray) -> dict:
@@ -235,7 +270,8 @@ def _write_csv(path: Path, cols: dict) -> Path:
     with open(path, "w") as f:
         f.write(",".join(names) + "\n")
         for row in zip(*arrs):
-            f.write(",".join(str(int(v)) if isinstance(v, (np.integer, int)) else repr(float(v)) for v in row) + "\n")
+            f.write(",".join(str(int(v)) if isinstance(v, (np.integer, int)) else v if isinstance(v, str)
+                             else repr(float(v)) for v in row) + "\n")
     return path
 
 
@@ -246,6 +282,8 @@ def smoother_metrics(result: SmootherResult, est_wheel) -> dict:
     lab = interval_labels(result)
     if lab is not None:
         out["slip_flags"] = flag_scores(result.slip_flags(), lab["flag"])
+        if "kind" in lab:
+            out["slip_kinds"] = kind_scores(result.slip_kinds(), lab["kind"])
     r = rpe_inside_outside(result, est_wheel)
     if r is not None:
         out["rpe"] = r

@@ -3,12 +3,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import shlex
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from . import progress
+from . import __version__, progress
 from .errors import InputError
 
 DESCRIPTION = """\
@@ -27,6 +29,60 @@ Typical use:
 """
 
 
+# the first line of every subcommand's --help
+EXAMPLES = {
+    "og": "ogfg og /data/boreas/boreas-2021-09-02-11-42 --out out/og",
+    "smooth": "ogfg smooth /data/boreas/boreas-2021-09-02-11-42 --out out/sm",
+    "demo": "ogfg demo --out ogfg_results/demo",
+    "info": "ogfg info husky.bag",
+    "eval": "ogfg eval out/og --gt /data/boreas",
+    "simulate": "ogfg simulate --scenario drift --route suburbs --seed 1 --out sim/drift",
+    "calibrate": "ogfg calibrate SEQ_DIR1 SEQ_DIR2 --out calib.yaml",
+    "slip": "ogfg slip SEQ_DIR --calib calib.yaml --out out/slip",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose help starts with an example line (``example``)."""
+
+    def __init__(self, *args, example: str | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.example = example
+
+    def format_help(self):
+        text = super().format_help()
+        return f"example: {self.example}\n\n{text}" if self.example else text
+
+
+# -- output paths, checked before any work ---------------------------------------------------------
+def check_out_dir(path, option: str = "--out") -> Path:
+    """Create the output folder ``path`` (with its parents) and check that it is writable; an
+    InputError naming the problem otherwise (an existing file, a path below a file, no permission)."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise InputError(f"{option} {p}: is an existing file, not a folder; give a folder (it is created if needed)")
+    above = next((a for a in [p, *p.parents] if a.exists()), None)
+    if above is not None and not above.is_dir():
+        raise InputError(f"{option} {p}: {above} is a file, so no folder can be created below it")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=p, prefix=".ogfg-write-check-"):
+            pass
+    except OSError as e:
+        raise InputError(f"{option} {p}: cannot write there ({e.strerror or e})") from None
+    return p
+
+
+def check_out_file(path, option: str = "--out") -> Path:
+    """Check that the file ``path`` can be written (its folder is created); InputError otherwise
+    (a folder given, a parent that is a file, no permission)."""
+    p = Path(path)
+    if str(path).endswith(("/", os.sep)) or p.is_dir():
+        raise InputError(f"{option} {path}: is a folder; give a file name, e.g. {p / 'calib.yaml'}")
+    check_out_dir(p.parent if str(p.parent) else Path("."), option=f"{option} {p}: folder")
+    return p
+
+
 def _add_og_options(p):
     p.add_argument("--calib", metavar="FILE", help="calibration YAML/JSON (m_per_count, wheel: {x, y, yaw}); "
                    "default: calib/ogfg_calib.yaml in the sequence, else Boreas defaults")
@@ -37,53 +93,152 @@ def _add_og_options(p):
     p.add_argument("--bias-init", type=float, default=2.0, metavar="S",
                    help="length of the stationary window for the initial gyro bias [s] (default 2, as the paper)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    g = p.add_argument_group("IMU alignment and sensor checks (decided from the data unless given)")
+    g.add_argument("--imu-gravity", choices=["auto", "included", "removed"], default="auto",
+                   help="does the accelerometer's specific force include gravity? (default auto: from its mean)")
+    g.add_argument("--imu-tilt", default="auto", metavar="auto|none|ROLL,PITCH",
+                   help="IMU mounting tilt against the vehicle in degrees (default auto: from gravity)")
+    g.add_argument("--imu-yaw", default="auto", metavar="auto|DEG",
+                   help="yaw of the IMU's x axis in the GT frame in degrees (default auto: from the wheel's "
+                   "acceleration)")
+    g.add_argument("--gyro-scale", type=float, metavar="S", help="multiply the gyro by S (e.g. 0.0174533 for deg/s)")
+    g.add_argument("--imu-time-offset", type=float, metavar="S", help="the IMU stamps are S seconds late: subtract S")
+    g.add_argument("--encoder-time-offset", type=float, metavar="S",
+                   help="the encoder stamps are S seconds late: subtract S")
 
 
 def _bias_params(args):
+    import math
+
+    from .imu_alignment import AlignmentOptions
     from .og import BiasParams
-    return BiasParams(init_s=args.bias_init, tau_s=args.bias_tau)
+
+    def angles(text, n, what):
+        if text in ("auto", "none"):
+            return text
+        try:
+            v = [math.radians(float(x)) for x in str(text).split(",")]
+        except ValueError:
+            v = []
+        if len(v) != n:
+            raise InputError(f"{what} must be auto, {'none, ' if n == 2 else ''}or {n} number(s) in degrees, "
+                             f"got {text!r}")
+        return tuple(v) if n > 1 else v[0]
+    imu = AlignmentOptions(gravity=args.imu_gravity, tilt=angles(args.imu_tilt, 2, "--imu-tilt"),
+                           yaw=angles(args.imu_yaw, 1, "--imu-yaw"))
+    return BiasParams(init_s=args.bias_init, tau_s=args.bias_tau, imu=imu)
 
 
-def _print_metrics(m: dict | None, out: Path):
-    if m is None:
-        print(f"no ground truth: wrote estimates only to {out}")
-        return
-    rot = (f"rotation error {m['r_err_deg_per_100m']:.4f} deg/100 m" if "r_err_deg_per_100m" in m
-           else "no rotation error (GT has positions only; least-squares aligned)")
-    print(f"  translation error {m['t_err_percent']:.3f} %   {rot}"
-          f"   ATE {m['ate_rmse_m']:.2f} m (rmse over {m['n_poses']} poses, {m['path_length_m'] / 1000:.2f} km)")
+def _corrections(args) -> dict:
+    return {"gyro_scale": args.gyro_scale, "imu_time_offset_s": args.imu_time_offset,
+            "encoder_time_offset_s": args.encoder_time_offset}
 
 
-def run_og_on_folder(seq_dir, out_dir, calib=None, gyro="auto", bias_params=None, plots=True, **reader_options):
+def run_og_on_folder(seq_dir, out_dir, calib=None, gyro="auto", bias_params=None, plots=True, corrections=None,
+                     **reader_options):
     """Read a recording (Boreas-layout folder or ROS bag: ``ogfg.readers.open_drive``; bag options
-    in ``reader_options``), run OG, write outputs. Returns (drive, og_result, outputs)."""
+    in ``reader_options``), run OG, write outputs (and the figures of ``ogfg.figures`` when
+    ``plots``). Returns (drive, og_result, outputs)."""
     from .og import run_og
-    from .pipeline import write_outputs
-    from .readers import open_drive
+    from .pipeline import read_checked, write_outputs
 
-    with progress.stage(f"reading {seq_dir}"):
-        drive = open_drive(seq_dir, gyro=gyro, calib=calib, **reader_options)
+    with progress.stage(f"reading {seq_dir}"):      # checks against GT: ogfg.checks (corrections: its options)
+        drive, _, check_warnings = read_checked(seq_dir, **(corrections or {}), gyro=gyro, calib=calib,
+                                                **reader_options)
     with progress.stage(f"OG on {len(drive.encoder)} encoder + {len(drive.imu)} gyro samples"):
         og = run_og(drive, bias_params)
-    extra = {"warnings": og.warnings} if og.warnings else {}
-    outputs = write_outputs(drive, og.trajectory, out_dir, label="og", plots=plots,
-                            extra_metrics=extra or None)
-    for w in og.warnings + outputs.warnings:
-        print(f"warning: {w}", file=sys.stderr)
+    extra = {"report": og.steps.standstill.summary() + og.steps.alignment.summary()}
+    if drive.meta.get("repairs"):
+        extra["input_repairs"] = list(drive.meta["repairs"])
+    outputs = write_outputs(drive, og.trajectory, out_dir, label="og", plots=False, extra_metrics=extra,
+                            warnings=check_warnings + og.warnings)
+    if plots:
+        from .figures import run_figures
+        with progress.stage("figures"):
+            outputs.files.update(run_figures(out_dir, drive, og.trajectory, outputs.metrics))
     return drive, og, outputs
 
 
+def _run_options(args, result=None) -> dict:
+    """The options of the run for the report: the command line's (defaults resolved by argparse)
+    and, for the smoother, its resolved SmootherOptions."""
+    import dataclasses
+    opts = {k: v for k, v in vars(args).items() if k not in ("func", "command_line") and v is not None}
+    if result is not None:
+        for k, v in dataclasses.asdict(result.model.options).items():
+            if k in ("gnss", "gnss_velocity"):
+                v = None if v is None else f"{len(v[0])} fixes, sigma {v[2]:g}"
+            opts[f"smoother.{k}"] = v
+        opts["smoother: redundancy used"] = ", ".join(result.model.redundancy) or "none"
+    return opts
+
+
+def _sources(drive, extra: dict | None = None) -> dict:
+    import numpy as np
+    c = drive.calib
+    src = {**(extra or {}), **{k: str(v) for k, v in drive.sources.items()}}
+    src["calibration values"] = (f"m_per_count {c.m_per_count:.9g} m; wheel in the GT frame x {c.T_gt_wheel[0]:+.4f} m, "
+                                 f"y {c.T_gt_wheel[1]:+.4f} m, yaw {np.degrees(c.T_gt_wheel[2]):+.3f} deg"
+                                 + ("" if c.T_gt_radar is None else
+                                    f"; radar x {c.T_gt_radar[0]:+.4f} m, y {c.T_gt_radar[1]:+.4f} m, "
+                                    f"yaw {np.degrees(c.T_gt_radar[2]):+.3f} deg"))
+    return src
+
+
+def _finish_run(args, drive, outputs, result=None, sources=None):
+    """After a job: warnings and input repairs on stderr (repairs also in metrics.json as
+    ``input_repairs``), the figures (smoother runs) and report.html. Returns the summary table rows."""
+    from . import report as R
+    repairs = list(drive.meta.get("repairs") or [])
+    lines = list(dict.fromkeys([str(w) for w in outputs.warnings] + [str(w) for w in drive.meta.get("warnings") or []]
+                               + [f"repaired: {r}" for r in repairs]))
+    for w in lines:
+        print(w if w.lower().startswith(("warning", "note:", "repaired:")) else f"warning: {w}", file=sys.stderr)
+    warnings = [w for w in lines if not w.startswith("repaired: ")]
+    m = outputs.metrics
+    if m is not None and m.get("input_repairs") != repairs:
+        m["input_repairs"] = repairs
+        (outputs.out_dir / "metrics.json").write_text(
+            json.dumps(m, indent=2, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o)) + "\n")
+    if result is not None and not getattr(args, "no_plots", False):
+        from .figures import run_figures
+        with progress.stage("figures"):
+            outputs.files.update(run_figures(outputs.out_dir, drive, result.og.trajectory, m, result))
+    stages = progress.take_history()
+    figs = {k: v for k, v in outputs.files.items() if str(v).endswith(".png")}
+    n_flagged = int(result.slip_flags().sum()) if result is not None else None
+    info = R.RunInfo(command=args.command_line, title=f"ogfg {args.command}: {drive.sequence}",
+                     options=_run_options(args, result), sources=_sources(drive, sources), warnings=warnings,
+                     repairs=repairs, notes=list(result.report) if result is not None else [], stages=stages)
+    outputs.files["report"] = R.write_report(outputs.out_dir, info, m, figs, smoothed=result is not None,
+                                             n_flagged=n_flagged)
+    return R.summary_rows(m, result is not None, stages, n_flagged=n_flagged)
+
+
+def _print_summary(rows, metrics, out_dir):
+    from .report import format_table
+    if metrics is None:
+        print("  no ground truth: no error metrics, the estimates only")
+    elif metrics.get("position_only"):
+        print("  GT has positions only: no rotation error (trajectory least-squares aligned to the positions)")
+    if rows:
+        print(format_table(rows))
+    print(f"  report: {Path(out_dir).resolve() / 'report.html'}")
+
+
 def cmd_og(args):
-    _, _, outputs = run_og_on_folder(args.seq_dir, args.out, args.calib, args.gyro, _bias_params(args),
-                                     not args.no_plots, **_bag_options(args))
+    check_out_dir(args.out)
+    drive, og, outputs = run_og_on_folder(args.seq_dir, args.out, args.calib, args.gyro, _bias_params(args),
+                                          not args.no_plots, _corrections(args), **_bag_options(args))
+    rows = _finish_run(args, drive, outputs)
     print(f"OG on {args.seq_dir} -> {outputs.out_dir}")
-    _print_metrics(outputs.metrics, outputs.out_dir)
+    _print_summary(rows, outputs.metrics, outputs.out_dir)
     return 0
 
 
 # -- ROS bags: `ogfg info`, bag options of `ogfg og` (ogfg/readers/rosbag.py) ------------------------
-BAG_OPTIONS = ("wheel_topic", "wheel_mode", "wheel_joint", "imu_topic", "imu_up", "gt_topic", "config",
-               "m_per_count", "wheel_radius", "speed_integration")
+BAG_OPTIONS = ("wheel_topic", "wheel_mode", "wheel_joint", "imu_topic", "imu_up", "imu_forward", "gt_topic", "config",
+               "m_per_count", "wheel_radius", "speed_integration", "max_gap_s", "check_imu_axes")
 
 
 def _add_bag_options(p):
@@ -104,6 +259,14 @@ def _add_bag_options(p):
     g.add_argument("--wheel-radius", type=float, metavar="M", help="wheel radius [m] (wheel modes angle, speed)")
     g.add_argument("--speed-integration", choices=["trapezoid", "interval"],
                    help="speed samples are instantaneous (trapezoid, default) or means over the preceding interval")
+    g.add_argument("--imu-forward", choices=["x", "y", "z", "-x", "-y", "-z"], metavar="AXIS",
+                   help="IMU axis pointing forward (perpendicular to --imu-up; default: completed cyclically)")
+    g.add_argument("--check-imu-axes", action=argparse.BooleanOptionalAction, default=None,
+                   help="check --imu-up against gravity and the yaw rate against the wheel / GT (default: on); "
+                   "--no-check-imu-axes only records the checks")
+    g = p.add_argument_group("input checks")
+    g.add_argument("--max-gap-s", type=float, metavar="S",
+                   help="longest allowed gap in the wheel / IMU stream [s] (default: 0.5 Boreas, 1.0 bags)")
 
 
 def _bag_options(args) -> dict:
@@ -144,19 +307,29 @@ def cmd_simulate(args):
 
 
 def cmd_demo(args):
+    """Simulate a drive with wheel slip, run OG and the slip-aware smoother on it, print the table,
+    write the results folder with report.html."""
+    from . import report as R
     from .sim import DEMO_DEFAULTS, simulate_to_folder
+    from .smoother.job import run_smooth_on_folder
     t0 = time.perf_counter()
-    out = Path(args.out)
-    print("ogfg demo: simulating a drive with handbrake drifts, then OG odometry on it (no downloads)")
+    out = check_out_dir(args.out)
+    d = DEMO_DEFAULTS
+    sim_cmd = (f"ogfg simulate --scenario {d['scenario']} --route {d['route']} --duration {d['duration_s']:g} "
+               f"--seed {args.seed} --out DIR")
+    print(f"ogfg demo: a simulated {d['duration_s']:g} s drive ({d['route']} route, '{d['scenario']}' slip scenario, "
+          f"seed {args.seed}); OG dead reckoning vs slip-aware smoothing (no downloads)", flush=True)
     with tempfile.TemporaryDirectory(prefix="ogfg_demo_") as tmp:
         with progress.stage("simulating"):
-            name = f"sim-{DEMO_DEFAULTS['scenario']}-{DEMO_DEFAULTS['route']}-seed{args.seed}"
-            seq = simulate_to_folder(out=Path(tmp) / name, seed=args.seed, **DEMO_DEFAULTS)
-        _, og, outputs = run_og_on_folder(seq, out, plots=True)
-    _print_metrics(outputs.metrics, out)
-    print(f"results in {out.resolve()}:")
-    for name, f in outputs.files.items():
-        print(f"  {Path(f).name:28s} ({name})")
+            name = f"sim-{d['scenario']}-{d['route']}-seed{args.seed}"
+            seq = simulate_to_folder(out=Path(tmp) / name, seed=args.seed, **d)
+        drive, res, outputs = run_smooth_on_folder(seq, out, plots=False)
+        rows = _finish_run(args, drive, outputs, result=res,
+                           sources={"input": f"a simulated drive, not kept ({sim_cmd} writes it again)"})
+    print(R.format_table(rows))
+    print(f"results in {out.resolve()}  (open report.html):")
+    for f in sorted(q for q in out.iterdir() if q.is_file() and not q.name.startswith(".")):
+        print(f"  {f.name:36s} {R.file_note(f.name, outputs.metrics)}")
     print(f"demo took {time.perf_counter() - t0:.1f} s")
     return 0
 
@@ -166,6 +339,7 @@ def cmd_calibrate(args):
     from .calibration_positions import calibrate_positions
     from .drive import Calibration
     from .readers import drive_kind, open_drive
+    check_out_file(args.out)
     t0 = time.perf_counter()
     init = None
     if args.init:
@@ -219,6 +393,7 @@ def cmd_calibrate(args):
 
 def cmd_slip(args):
     from .slip import TABLE_HEADER, slip_report, table_row
+    check_out_dir(args.out)
     summary = slip_report(args.seq_dir, args.out, calib=args.calib, window_s=args.window, min_speed=args.min_speed,
                           threshold=args.threshold, gyro=args.gyro, plots=not args.no_plots)
     print(TABLE_HEADER)
@@ -292,31 +467,21 @@ def _add_calibrate_slip_parsers(sub):
 def cmd_smooth(args):
     from .smoother import SmootherOptions
     from .smoother.job import run_smooth_on_folder
+    check_out_dir(args.out)
     accel = None if args.accel == "auto" else args.accel == "on"
     opt = SmootherOptions(keyframe_period_s=args.keyframe, robust=args.robust, accel=accel,
                           motion_prior=False if args.no_motion_prior else None, nhc=not args.no_nhc, slip_state=not args.no_slip_state, fix_bias=args.fix_bias)
     drive, res, outputs = run_smooth_on_folder(args.seq_dir, args.out, opt, calib=args.calib, gyro=args.gyro,
-                                               bias_params=_bias_params(args), plots=not args.no_plots,
+                                               bias_params=_bias_params(args), plots=False,
                                                incremental=args.isam2, gnss_sigma=args.gnss_from_gt,
                                                gnss_velocity_sigma=args.gnss_vel_from_gt,
-                                               **_bag_options(args))
+                                               corrections=_corrections(args), **_bag_options(args))
+    rows = _finish_run(args, drive, outputs, result=res)
     print(f"smoothed {drive.sequence} ({'iSAM2' if args.isam2 else 'batch, ' + args.robust}) -> {outputs.out_dir}")
     for line in res.report:
         print(f"  {line}")
-    m = outputs.metrics
-    if m is not None:
-        og = m.get("og", {})
-        print(f"  OG:       translation error {og.get('t_err_percent', float('nan')):.3f} %   "
-              f"rotation error {og.get('r_err_deg_per_100m', float('nan')):.4f} deg/100 m")
-        print("  smoothed:", end="")
-        _print_metrics(m, outputs.out_dir)
-        fl = m.get("slip_flags")
-        if fl:
-            print(f"  slip flags vs truth: precision {fl['precision']:.3f}, recall {fl['recall']:.3f}, "
-                  f"F1 {fl['f1']:.3f} ({fl['episodes_detected']}/{fl['episodes']} episodes detected)")
-    n_flag = int(res.slip_flags().sum())
-    print(f"  {n_flag} of {len(res.model.pre)} keyframe intervals flagged as slipping (slip.csv); "
-          f"solve {res.timings.get('solve_s', float('nan')):.2f} s")
+    _print_summary(rows, outputs.metrics, outputs.out_dir)
+    print(f"  {int(res.slip_flags().sum())} of {len(res.model.pre)} keyframe intervals flagged as slipping (slip.csv)")
     return 0
 
 
@@ -351,8 +516,8 @@ def _add_smooth_parser(sub):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="ogfg", description=DESCRIPTION,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = _Parser(prog="ogfg", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=f"ogfg {__version__}")
     ap.add_argument("-q", "--quiet", action="store_true", help="no progress output on stderr")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
 
@@ -388,12 +553,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output sequence folder")
     p.set_defaults(func=cmd_simulate)
 
-    p = sub.add_parser("demo", help="the built-in example: simulate a drift drive, run OG, write results")
+    p = sub.add_parser("demo", help="the built-in example: simulate a drive with wheel slip, run OG and the "
+                       "slip-aware smoother, write a results folder with report.html",
+                       description="Simulate a few minutes of driving with handbrake drifts (no downloads), run OG "
+                       "dead reckoning and the slip-aware batch smoother on it, print OG vs smoothed errors and the "
+                       "slip episodes found, and write the files of 'ogfg smooth' plus report.html.")
     p.add_argument("--out", default="ogfg_results/demo", help="results folder (default ogfg_results/demo)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)
     _add_calibrate_slip_parsers(sub)
     _add_smooth_parser(sub)
+    for name, example in EXAMPLES.items():
+        if name in sub.choices:
+            sub.choices[name].example = example
     return ap
 
 
@@ -404,10 +576,16 @@ def main(argv=None) -> int:
         ap.print_help()
         return 0
     progress.set_quiet(args.quiet)
+    progress.take_history()
+    args.command_line = "ogfg " + shlex.join(sys.argv[1:] if argv is None else [str(a) for a in argv])
     try:
         return args.func(args)
     except (InputError, FileNotFoundError) as e:   # bad input: file, row, problem (bugs keep their traceback)
         print(f"ogfg {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:                            # the machine: disk full, permissions while writing
+        print(f"ogfg {args.command}: error: {e.strerror or e}" + (f": {e.filename}" if e.filename else ""),
+              file=sys.stderr)
         return 2
 
 

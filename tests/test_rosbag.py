@@ -218,7 +218,7 @@ def test_dispatcher(sim, bags, tmp_path):
         open_drive(path, gyro="imu_raw", config=config_path(path))
     db3 = next(path.glob("*.db3"))
     assert open_drive(db3, config=cfg).meta["bag_format"] == "ros2"         # the storage file -> its folder
-    with pytest.raises(InputError, match="neither a Boreas sequence folder"):
+    with pytest.raises(InputError, match="a folder of 1 Boreas sequence.s., not one sequence; pass one of them"):
         drive_kind(tmp_path)
     with pytest.raises(InputError, match="not found"):
         open_drive(tmp_path / "missing.bag")

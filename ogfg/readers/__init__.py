@@ -24,19 +24,39 @@ from ..errors import InputError
 _NEUTRAL = {"gyro": ("auto",)}
 
 
+LOOKED_FOR = ("a Boreas sequence folder (with applanix/dmi.csv and applanix/imu.csv), a ROS1 .bag file, "
+              "a ROS2 bag folder (with metadata.yaml, or a single .db3 / .mcap file) or a .db3 / .mcap file")
+
+
 def drive_kind(path) -> str:
-    """'boreas' | 'ros1' | 'ros2' for ``path``; InputError naming what was expected otherwise."""
+    """'boreas' | 'ros1' | 'ros2' for ``path``; InputError naming what was looked for otherwise."""
     p = Path(path)
     if not p.exists():
-        raise InputError(f"{p}: not found (expected a Boreas sequence folder, a .bag file or a ROS2 bag folder)")
+        raise InputError(f"{p}: not found (expected {LOOKED_FOR})")
     if p.is_dir() and (p / "applanix").is_dir():
         return "boreas"
     from .rosbag import bag_kind
     try:
         return bag_kind(p)[0]
-    except InputError:
-        raise InputError(f"{p}: neither a Boreas sequence folder (no applanix/) nor a ROS bag (.bag file, "
-                         "ROS2 folder with metadata.yaml, .db3 / .mcap file)") from None
+    except InputError as e:
+        raise InputError(not_a_recording(p, str(e))) from None
+
+
+def not_a_recording(p: Path, bag_reason: str = "") -> str:
+    """The message for a path that is neither a Boreas sequence nor a bag: what was looked for,
+    what is there instead, and a hint when it is a folder of Boreas sequences."""
+    msg = f"{p}: not a recording ogfg can read; looked for {LOOKED_FOR}"
+    if p.is_file():
+        return msg + f", got a file of another kind ({p.suffix or 'no extension'})"
+    entries = sorted(q.name + ("/" if q.is_dir() else "") for q in p.iterdir())
+    seqs = [e[:-1] for e in entries if e.endswith("/") and (p / e / "applanix").is_dir()]
+    if seqs:
+        return (f"{p}: a folder of {len(seqs)} Boreas sequence(s), not one sequence; pass one of them, "
+                f"e.g. {p / seqs[0]}")
+    if "storage files" in bag_reason:             # a ROS2 folder with several .db3 / .mcap files
+        return f"{msg}; {bag_reason.split(': ', 1)[-1]}"
+    shown = ", ".join(entries[:8]) + (f", ... ({len(entries)} entries)" if len(entries) > 8 else "")
+    return msg + (f"; the folder holds: {shown}" if entries else "; the folder is empty")
 
 
 def open_drive(path, **options):
@@ -60,4 +80,4 @@ def open_drive(path, **options):
     return reader(path, **given)
 
 
-__all__ = ["drive_kind", "open_drive"]
+__all__ = ["drive_kind", "open_drive", "not_a_recording"]

@@ -17,7 +17,7 @@ DESCRIPTION = """\
 ogfg: wheel-encoder + gyroscope ("OG") odometry and slip-aware factor-graph smoothing.
 
 Typical use:
-  ogfg demo                                   simulate a drive with wheel slip, run OG, write metrics + plots
+  ogfg demo                                   simulate a drive with wheel slip, OG vs slip-aware smoothing, report.html
   ogfg og SEQ_DIR --out OUT                   OG on a Boreas-layout sequence folder
   ogfg info BAG                               topics of a ROS1 / ROS2 bag
   ogfg og BAG --wheel-topic T --imu-up y --gt-topic /fix --out OUT    OG on a ROS bag
@@ -204,7 +204,7 @@ def _finish_run(args, drive, outputs, result=None, sources=None):
         from .figures import run_figures
         with progress.stage("figures"):
             outputs.files.update(run_figures(outputs.out_dir, drive, result.og.trajectory, m, result))
-    stages = progress.take_history()
+    stages = progress.history()
     figs = {k: v for k, v in outputs.files.items() if str(v).endswith(".png")}
     n_flagged = int(result.slip_flags().sum()) if result is not None else None
     info = R.RunInfo(command=args.command_line, title=f"ogfg {args.command}: {drive.sequence}",
@@ -491,7 +491,8 @@ def _add_smooth_parser(sub):
                        "redundant factors the drive supports (accelerometer, or a motion prior; non-holonomic; "
                        "zero velocity/rate at stops; optional GNSS), and a per-interval slip state with a robust "
                        "zero prior. Writes the files of 'ogfg og' plus slip.csv, bias.csv, pose_covariance.csv, "
-                       "smoother_report.txt and slip/bias plots. With only wheel + gyro the result equals OG.")
+                       "smoother_report.txt, figures and report.html (open it first: the table, the figures, what every "
+                       "number means). With only wheel + gyro the result equals OG.")
     p.add_argument("seq_dir", help="Boreas-layout sequence folder or ROS bag")
     p.add_argument("--out", required=True, help="output folder (created)")
     p.add_argument("--robust", default="gnc",
@@ -525,7 +526,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Integrate the wheel encoder (applanix/dmi.csv, or a bag's wheel topic) and the "
                        "yaw gyro with the paper's OG algorithm. Writes OUT/<sequence>.txt (Boreas leaderboard format, "
                        "when there is a radar extrinsic), OUT/<sequence>_tum.txt, and with ground truth "
-                       "OUT/metrics.json and plots.")
+                       "OUT/metrics.json, figures and OUT/report.html (the results page).")
     p.add_argument("seq_dir", help="Boreas sequence folder (with applanix/, calib/), ROS1 .bag, or ROS2 bag folder")
     p.add_argument("--out", required=True, help="output folder (created)")
     _add_og_options(p)

@@ -61,20 +61,27 @@ def _forward_speed(traj: Trajectory, edges) -> np.ndarray:
     return v
 
 
-def speed_series(drive: Drive, smoothed: Trajectory | None = None) -> tuple[np.ndarray, dict]:
-    """Bin centres [s since the first encoder sample] and the speed series of ``speed.png``."""
+def speed_series(drive: Drive, smoothed: Trajectory | None = None) -> dict:
+    """The speed series of ``speed.png``: label -> (bin centres [s since the first encoder sample],
+    speed [m/s]). GT bins are at least two GT sample intervals long (GNSS fixes at a few Hz)."""
     enc = drive.encoder
     t0 = int(enc.stamps[0])
-    edges = np.arange(t0, int(enc.stamps[-1]), int(BIN_S * 1e9), dtype=np.int64)
+
+    def bins(step_s):
+        edges = np.arange(t0, int(enc.stamps[-1]), int(step_s * 1e9), dtype=np.int64)
+        return edges, ((edges[:-1] + edges[1:]) // 2 - t0) * 1e-9
+
+    edges, t = bins(BIN_S)
     c = np.interp((edges - t0).astype(float), (enc.stamps - t0).astype(float), enc.counts.astype(float))
-    t = ((edges[:-1] + edges[1:]) // 2 - t0) * 1e-9
     series = {"wheel encoder (rolling speed)": (t, drive.calib.m_per_count * np.diff(c) / BIN_S)}
-    if drive.gt is not None:
-        wheel_gt = drive.gt.trajectory.compose_right(np.asarray(drive.calib.T_gt_wheel, float), new_frame="wheel")
-        series["GT (ground speed of the wheel)"] = (t, _forward_speed(wheel_gt, edges))
+    if drive.gt is not None and len(drive.gt.trajectory) > 1:
+        g = drive.gt.trajectory
+        e_gt, t_gt = bins(max(BIN_S, 2e-9 * float(np.median(np.diff(g.stamps)))))
+        wheel_gt = g.compose_right(np.asarray(drive.calib.T_gt_wheel, float), new_frame="wheel")
+        series["GT (ground speed of the wheel)"] = (t_gt, _forward_speed(wheel_gt, e_gt))
     if smoothed is not None:
         series["smoothed (ground speed of the wheel)"] = (t, _forward_speed(smoothed, edges))
-    return t, series
+    return series
 
 
 def _thin(*arrays):
@@ -105,7 +112,7 @@ def run_figures(out_dir, drive: Drive, og_traj: Trajectory, metrics: dict | None
                                                   title=f"{seq}: {what} ({frame} frame)",
                                                   true_slip=true_ns, flagged=flag_ns)
 
-    _, series = speed_series(drive, result.trajectory if result is not None else None)
+    series = speed_series(drive, result.trajectory if result is not None else None)
     files["speed_png"] = P.save_figure(out / "speed.png", lambda ax: (
         P.draw_speed(ax, {k: tuple(_thin(*v)) for k, v in series.items()}, flag_s, true_s),
         ax.set_xlabel("time [s]")), figsize=(7.0, 3.2), title=f"{seq}: wheel speed vs ground speed")

@@ -109,11 +109,12 @@ def shade_slip(ax, flagged_s=None, true_s=None):
 def draw_speed(ax, series: dict[str, tuple], flagged_s=None, true_s=None):
     """Speeds over time: ``series`` maps a label to (t [s], v [m/s]) (e.g. the wheel encoder's
     rolling speed and the GT / smoothed ground speed of the wheel point). GT is drawn wide and
-    light underneath, so estimates that match it stay visible."""
+    light underneath and the smoothed speed dashed, so curves that coincide stay visible."""
     top = 0.0
-    for name, (t, v) in series.items():
+    for name, (t, v) in sorted(series.items(), key=lambda kv: color(kv[0]) != COLORS["GT"]):   # GT first
         c = color(name)
-        style = dict(lw=2.4, alpha=0.45) if c == COLORS["GT"] else dict(lw=1.0)
+        style = (dict(lw=2.4, alpha=0.45) if c == COLORS["GT"] else dict(lw=1.1, ls=(0, (4, 2))) if c == COLORS["smoothed"]
+                 else dict(lw=1.0))
         ax.plot(t, v, color=c, label=name, **style)
         if np.isfinite(v).any():
             top = max(top, float(np.nanmax(v)))

@@ -44,8 +44,13 @@ def stage(label: str):
     _open_line = False
 
 
+def history() -> list[tuple[str, float]]:
+    """The (label, seconds) of the stages finished since the last :func:`take_history` (for run-time reports)."""
+    return list(_history)
+
+
 def take_history() -> list[tuple[str, float]]:
-    """The (label, seconds) of the stages finished since the last call (for run-time reports)."""
+    """:func:`history`, and start a new one."""
     out = list(_history)
     _history.clear()
     return out

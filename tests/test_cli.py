@@ -107,6 +107,9 @@ def test_help_lists_commands_and_every_subcommand_help_starts_with_an_example(ca
         main(["--version"])
     from ogfg import __version__
     assert capsys.readouterr().out.strip() == f"ogfg {__version__}"
+    import re
+    pyproject = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
+    assert re.search(r'^version = "([^"]+)"', pyproject, re.M).group(1) == __version__     # one version
 
 
 def _unwritable(tmp_path):

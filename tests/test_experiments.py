@@ -124,3 +124,17 @@ def test_table_timing_without_isam(monkeypatch):
     monkeypatch.setitem(sys.modules, "ogfg.smoother.isam", None)       # import now raises ImportError
     fn, why = mod.isam_available()
     assert fn is None and "ogfg.smoother.isam is not available" in why
+
+
+def test_bench_writers_quick(tmp_path):
+    out = run_script("bench_writers", "--quick", "--out", tmp_path)
+    md = (tmp_path / "bench_writers.md").read_text()
+    assert "| TUM | 20000 |" in md and "NO" not in md.split("|")            # the bytes are identical
+    assert "writing = " in out and "all writing" in md
+
+
+def test_demo_report_quick(tmp_path):
+    run_script("demo_report", "--quick", "--out", tmp_path, timeout=300)
+    md = (tmp_path / "demo.md").read_text()
+    assert "translation error [%]" in md and "slip episodes found / true" in md and "wall time" in md
+    assert (tmp_path / "demo_trajectory.png").stat().st_size > 10_000

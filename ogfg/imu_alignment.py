@@ -68,7 +68,8 @@ class AlignmentOptions:
     gravity: str = "auto"
     tilt: object = "auto"
     yaw: object = "auto"
-    filter_tau_s: float = 30.0       # complementary filter: accelerometer vs roll/pitch gyro [s]
+    filter_tau_s: float = 5.0        # complementary filter: accelerometer vs roll/pitch gyro [s] (a consumer
+                                     # MEMS gyro drifts ~0.6 deg of tilt per minute; 5 s measured best)
     outlier_mps2: float = 1.0        # measurement rejected by the filter beyond this [m/s^2]
     min_fit_r2: float = 0.5          # forward-axis fit quality needed to use the accelerometer
 
@@ -285,7 +286,10 @@ def align_imu(imu, enc_stamps, counts, m_per_count, T_gt_wheel, still, options: 
     # 2. forward axis (on a coarsely levelled accelerometer; trends removed, so the tilt barely matters)
     raw_rate = gyro[:, 2] if gyro.shape[1] == 3 else gyro[:, 0]
     v_w = wheel_speed(enc_stamps, counts, m_per_count, imu.stamps)
-    _, a_gt = wheel_accel_gt(imu.stamps, v_w, raw_rate, T_gt_wheel)
+    # the centripetal term v (w - b) needs a bias-free rate: a MEMS turn-on offset of 0.5 deg/s is 0.09 m/s^2 of
+    # lateral acceleration at 10 m/s, which the tilt filter would take for roll and the smoother for a rate
+    b0 = float(np.median(raw_rate[still])) if still.sum() >= 10 else 0.0
+    _, a_gt = wheel_accel_gt(imu.stamps, v_w, raw_rate - b0, T_gt_wheel)
     moving = np.abs(v_w) > MOVING_MPS
     auto_tilt = isinstance(o.tilt, str) and o.tilt == "auto"
     if isinstance(o.tilt, str) and o.tilt == "none":

@@ -296,13 +296,28 @@ def cmd_eval(args):
     return 0
 
 
+# ``ogfg simulate`` choices (ogfg.sim.SCENARIOS / PRESETS; literal here so that the parser does not import
+# the simulator; tests/test_sim_physics.py checks they agree)
+SIM_SCENARIOS = ("nominal", "snow", "drift", "locked_drift", "wheel_spin")
+SIM_PRESETS = ("default", "hilly", "realistic", "consumer")
+
+
 def cmd_simulate(args):
-    from .sim import simulate_to_folder
+    import dataclasses
+    from .sim import SimConfig, simulate_to_folder
     t0 = time.perf_counter()
+    cfg = SimConfig.preset(args.preset or "default")
+    if args.terrain == "hilly":
+        hilly = SimConfig.preset("hilly")
+        cfg = dataclasses.replace(cfg, terrain=hilly.terrain, suspension=cfg.suspension or hilly.suspension)
+    elif args.terrain == "flat":
+        cfg = dataclasses.replace(cfg, terrain=None, suspension=None)
+    if args.imu_gravity:
+        cfg = dataclasses.replace(cfg, imu=dataclasses.replace(cfg.imu, gravity=True))
     path = simulate_to_folder(scenario=args.scenario, route=args.route, seed=args.seed, out=args.out,
-                              duration_s=args.duration)
-    print(f"simulated {args.scenario} drive on route {args.route} (seed {args.seed}) -> {path} "
-          f"in {time.perf_counter() - t0:.1f} s")
+                              duration_s=args.duration, config=cfg)
+    print(f"simulated {args.scenario} drive on route {args.route} (seed {args.seed}"
+          f"{', preset ' + args.preset if args.preset else ''}) -> {path} in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -547,10 +562,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("simulate", help="write a simulated drive (Boreas layout) with optional wheel slip")
-    p.add_argument("--scenario", choices=["nominal", "snow", "drift"], default="nominal")
+    p.add_argument("--scenario", choices=SIM_SCENARIOS, default="nominal",
+                   help="wheel slip: none, snow patches, handbrake drifts, drifts / braking with a fully locked "
+                        "wheel, wheel spin at standstill and on pull-away")
     p.add_argument("--route", default="suburbs", help="suburbs | campus | boreas:SEQ_DIR (replay a real route)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=None, metavar="S", help="drive length in seconds")
+    p.add_argument("--preset", choices=SIM_PRESETS, default=None,
+                   help="named configuration (ogfg.sim.presets): hilly roads, a realistic Boreas-like car, "
+                        "a consumer MEMS IMU with gravity (default: default)")
+    p.add_argument("--terrain", choices=("flat", "hilly"), default=None,
+                   help="hilly: grades up to 8 %%, 2 %% camber, suspension pitch / roll (default: the preset's)")
+    p.add_argument("--imu-gravity", action="store_true", help="the accelerometer includes gravity")
     p.add_argument("--out", required=True, help="output sequence folder")
     p.set_defaults(func=cmd_simulate)
 

@@ -10,8 +10,8 @@ rolling the 3-D path.
 are unchanged and the car climbs ``grade = dz/dsigma`` (rise per horizontal metre):
 
 * procedural routes (suburbs, campus): a random grade profile (white noise on a 1 m grid,
-  Gaussian-smoothed with sigma = ``hill_length_m / 4``, scaled so that the steepest grade is exactly
-  ``max_grade``), integrated to altitude; from its own RNG stream;
+  Gaussian-smoothed with sigma = ``hill_length_m / 4``, scaled so that the steepest grade of the
+  driven part is exactly ``max_grade``), integrated to altitude; from its own RNG stream;
 * ``boreas:`` routes (``source='auto'``): the real altitude of the pose file along the replayed
   path (``Route.z_profile``), Gaussian-smoothed over ``replay_smooth_m`` (GNSS/INS altitude noise
   removed, the grades kept). On boreas-2021-09-02-11-42 (lidar poses, 10 m smoothing): altitude
@@ -104,7 +104,7 @@ def road_profile(route, p: TerrainParams | None, rng: np.random.Generator):
         sg, z = route.z_profile
         step = float(sg[1] - sg[0])
         return sg, gaussian_filter1d(z, p.replay_smooth_m / step, mode="nearest")
-    L = float(route.sigma_grid[-1])
+    L = route.length_m                         # the driven part (a cropped route keeps its whole path)
     sg = np.arange(0.0, L + PROFILE_STEP_M, PROFILE_STEP_M)
     x = gaussian_filter1d(rng.standard_normal(len(sg)), p.hill_length_m / 4 / PROFILE_STEP_M, mode="wrap")
     grade = p.max_grade * x / np.abs(x).max()

@@ -185,7 +185,7 @@ def test_reader_options_that_errors_name_are_flags(sim_seq, tmp_path, capsys):
     assert a["check_imu_axes"] is None and a["max_gap_s"] is None      # not given: the reader's defaults
     assert main(["og", str(sim_seq), "--out", str(tmp_path / "o"), "--max-gap-s", "0.001"]) == 2
     err = capsys.readouterr().err
-    assert "gap in the wheel encoder stream" in err and "limit 0.001 s" in err
+    assert "gap in the wheel encoder stream" in err and "limit 0.001 s" in err and "(--max-gap-s)" in err
     assert main(["og", str(sim_seq), "--out", str(tmp_path / "o"), "--imu-forward", "y"]) == 2
     assert "['imu_forward'] do not apply to a Boreas folder" in capsys.readouterr().err
 

@@ -338,4 +338,4 @@ def check_gaps(table: Table, max_gap_s: float, what: str):
         i = int(np.argmax(d)) + 1
         raise InputError(f"{table.path}: row {table.rows[i]}: {d[i - 1]:.3f} s gap in the {what} stream "
                          f"after row {table.rows[i - 1]} (limit {max_gap_s:g} s); split the recording or "
-                         "raise the limit")
+                         "raise the limit (--max-gap-s)")

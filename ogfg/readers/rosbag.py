@@ -573,7 +573,7 @@ def _check_gaps(name, topic, stamps, idx, max_gap_s):
     if d.max() > max_gap_s:
         i = int(np.argmax(d))
         raise InputError(f"{name}: topic {topic}: message index {idx[i + 1]}: {d[i]:.3f} s gap after message index "
-                         f"{idx[i]} (limit max_gap_s = {max_gap_s:g} s)")
+                         f"{idx[i]} (limit max_gap_s = {max_gap_s:g} s; raise it with --max-gap-s)")
 
 
 # --------------------------------------------------------------------------------------------
@@ -688,7 +688,7 @@ def _check_imu(name, topic, o, raw_gyro, raw_accel, imu_stamps, ref, meta, notes
                 f"{name}: topic {topic}: messages 0-{len(raw_accel) - 1}: the accelerometer sees gravity as "
                 f"{mean[k]:+.2f} m/s^2 of specific force along IMU {'xyz'[k]}, so IMU {seen} points up, but imu_up is "
                 f"{o.imu_up!r} (mean {float(mean @ up):+.2f} m/s^2 along it); pass --imu-up {seen} "
-                "(or check_imu_axes=False)")
+                "(or --no-check-imu-axes, check_imu_axes: false in --config)")
     else:
         meta["imu_gravity_axis"] = None
     meta["gyro_ref_yaw_corr"] = None

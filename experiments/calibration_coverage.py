@@ -15,7 +15,9 @@ ground distance of the wheel along its axis over the calibration's moving window
 encoder counts (= the simulator's m_per_count on a drive without tyre growth or slip; with a
 speed-dependent radius it is the scale at the drive's own speeds, what OG needs). Velocities
 measure the 3-D rolling distance, fixes the horizontal one: on grades the position method's truth
-is the horizontal distance per count.
+is the horizontal distance per count. The lateral lever arm's truth is the planar one the data
+define on rolled roads (:func:`effective_wheel_pose`: camber and body roll move a GT origin 1.6 m
+above the axle by ``h sin(roll)``, 3-6 cm with the realistic preset's 2 % camber).
 
     python experiments/calibration_coverage.py [--quick] [--seeds N] [--out DIR]
 
@@ -91,6 +93,26 @@ def effective_scale(res, samples) -> float:
     return float(np.sum(ground) / np.sum(counts))
 
 
+def effective_wheel_pose(res, samples=None):
+    """The true planar wheel pose the data define. On a rolled road (camber, body roll in turns)
+    the GT origin, ``gt_height_m`` above the rear axle, sits ``h sin(roll)`` sideways (GT -x, the
+    Applanix x pointing right) of its body-frame position in the horizontal plane, so the planar
+    lever arm that velocities or positions see is shifted: weighted by omega^2 over the velocity
+    method's windows (the lateral lever arm is seen in turns), by time for positions."""
+    truth = res.truth.calib
+    x, y, yaw = truth.T_gt_wheel
+    tr = res.drive.truth
+    h = getattr(res.config.vehicle, "gt_height_m", 0.0)
+    if "roll" not in tr or not h:
+        return x, y, yaw
+    if samples is not None:
+        roll = window_mean(tr["stamps"], tr["roll"], samples.lo, samples.hi)
+        w = samples.omega ** 2
+    else:
+        roll, w = tr["roll"], np.ones(len(tr["roll"]))
+    return x - h * float(np.sum(w * np.sin(roll)) / np.sum(w)), y, yaw
+
+
 def position_only(res, sigma_m=1.0, rate_hz=1.0, seed=0):
     d = res.drive
     g = d.gt.trajectory
@@ -115,27 +137,29 @@ def velocity_rows(res, route_kind, seed):
     for variant in ("before", "after"):
         if variant == "after":
             cr = calibrate([d], time_offsets=False)
-            k = 1.0
+            k = {q: 1.0 for q in ("m_per_count", "x", "y", "yaw")}
         else:
             cr = calibrate([d], time_offsets=False, block_s=20.0, fit_compliance=False)
             k = cr.std_inflation                       # undo the small-sample factor
         s = calibration_samples(d, cr.window_s, cr.min_speed)
         m_eff = effective_scale(res, s)
+        xe, ye, _ = effective_wheel_pose(res, s)
         c = cr.calibration
         err = {"scale": 100 * (c.m_per_count / m_eff - 1),
-               "x": 100 * (c.T_gt_wheel[0] - truth.T_gt_wheel[0]), "y": 100 * (c.T_gt_wheel[1] - truth.T_gt_wheel[1]),
+               "x": 100 * (c.T_gt_wheel[0] - xe), "y": 100 * (c.T_gt_wheel[1] - ye),
                "yaw": float(np.degrees(c.T_gt_wheel[2] - truth.T_gt_wheel[2]))}
         conv = {"scale": 100 / c.m_per_count, "x": 100, "y": 100, "yaw": np.degrees(1)}
         key = {"scale": "m_per_count", "x": "x", "y": "y", "yaw": "yaw"}
         row = {"method": "velocity", "variant": variant, "route": route_kind, "seed": seed,
                "true scale vs simulator m_per_count [%]": 100 * (m_eff / truth.m_per_count - 1),
                "scale error vs simulator m_per_count [%]": 100 * (c.m_per_count / truth.m_per_count - 1),
+               "x error vs simulator wheel pose [cm]": 100 * (c.T_gt_wheel[0] - truth.T_gt_wheel[0]),
                "block [s]": cr.block_s, "residual correlation [s]": cr.correlation_s,
                "compliance [deg per m/s^2]": np.degrees(cr.compliance) if cr.compliance is not None else None,
                "std method": cr.std_method}
         for p in PARAMS:
             row[f"{p} error"] = err[p]
-            row[f"{p} std"] = cr.std[key[p]] / k * conv[p]
+            row[f"{p} std"] = cr.std[key[p]] / k[key[p]] * conv[p]
         rows.append(row)
     return rows
 
@@ -150,7 +174,8 @@ def position_rows(res, route_kind, seed, sigma_m=1.0):
     horiz = tr["wheel_ground_speed"] / np.sqrt(1 + tr["grade"] ** 2) if "grade" in tr else tr["wheel_ground_speed"]
     dist = np.sum(0.5 * (horiz[1:] + horiz[:-1]) * np.diff(tr["stamps"]) * 1e-9)
     m_eff = float(dist / (d.encoder.counts[-1] - d.encoder.counts[0]))        # horizontal: what fixes measure
-    e_w = 100 * (_wheel_frame(c.T_gt_wheel[:2], c.T_gt_wheel[2]) - _wheel_frame(truth.T_gt_wheel[:2], truth.T_gt_wheel[2]))
+    xe, ye, yawt = effective_wheel_pose(res)
+    e_w = 100 * (_wheel_frame(c.T_gt_wheel[:2], c.T_gt_wheel[2]) - _wheel_frame((xe, ye), yawt))
     yaw = c.T_gt_wheel[2]
     sx, sy = cr.std["x"], cr.std["y"]
     s_w = 100 * np.sqrt([(np.cos(yaw) * sx) ** 2 + (np.sin(yaw) * sy) ** 2, (np.sin(yaw) * sx) ** 2 + (np.cos(yaw) * sy) ** 2])

@@ -18,32 +18,57 @@ Model, for every window of ``window_s`` seconds while the vehicle moves (GT spee
   lever arm, that the flipped sign gives a clearly worse fit at the true lever arm and a lever arm
   on the wrong side of the car when fitted (``lever_sign=-1`` reproduces the paper's equation).
 
-The lateral component is the non-holonomic assumption for a rear wheel; windows with wheel slip
-violate both components, so robust losses are available. Default ``loss="cauchy"`` with
-``f_scale = 0.05`` m/s (≈ 5x the residual of a good GNSS/INS at 0.2 s windows): on simulated
-handbrake drifts plain least squares puts the lever arm 1-2 m off, soft_l1/huber 0.1-0.8 m,
-cauchy within ~3 cm (``tests/test_calibration.py``, ``experiments/calibration_age.py``). Snow
-(longitudinal slip of 0.5-3 % over a third of the route) is more a scale change than an outlier:
-cauchy reduces the bias of plain least squares ~5x but leaves up to ~0.06 % / 4 cm on 600 s
-simulated snow drives, more than its std says. Cauchy is not convex, so a cauchy fit first runs
-``soft_l1`` from the initial values and then cauchy from there.
+The lateral component is the non-holonomic assumption for a rear wheel, corrected for the rear
+axle's **cornering compliance** C (``fit_compliance``, default on): in a turn a real tyre runs at a
+side-slip angle C a_lat, so the wheel moves sideways at ``C d^2 omega`` (d = m c_dot): the wheel
+velocity is ``[d, C d^2 omega]`` in the wheel frame. Without C that side slip looks exactly like a
+forward lever arm ``C E[v^2]`` (24 cm on a simulated car with 0.45 deg per m/s^2, 8 std off,
+``tests/test_calibration_coverage.py``); C is reported as a nuisance (``compliance``, rad per
+m/s^2) and separates from the lever arm through turns at different speeds.
+
+Windows with wheel slip violate both components, so robust losses are available. Default
+``loss="cauchy"`` with ``f_scale = 0.05`` m/s (≈ 5x the residual of a good GNSS/INS at 0.2 s
+windows): on simulated handbrake drifts plain least squares puts the lever arm 1-2 m off,
+soft_l1/huber 0.1-0.8 m, cauchy within ~3 cm (``tests/test_calibration.py``,
+``experiments/calibration_age.py``). Snow (longitudinal slip of 0.5-3 % over a third of the
+route) is more a scale change than an outlier: cauchy reduces the bias of plain least squares ~5x
+but leaves up to ~0.06 % / 4 cm on 600 s simulated snow drives, more than its std says. Cauchy is
+not convex, so a cauchy fit first runs ``soft_l1`` from the initial values and then cauchy from there.
 Solved by ``scipy.optimize.least_squares`` (analytic Jacobian) over one or many drives sharing the
-four parameters. The initial values default to the **Boreas defaults** (``ogfg.drive``), never to
-a drive's own calibration file (which for simulated folders is the truth).
+parameters. The initial values default to the **Boreas defaults** (``ogfg.drive``), never to a
+drive's own calibration file (which for simulated folders is the truth).
+
+**Which scale.** GT body velocities are 3-D (Boreas: ``C_enu_sensor^T v_enu``, forward along the
+pitched body axis), so ``m_per_count`` is **3-D rolling distance per count**, as the encoder counts
+it (OG's planar integration then overstates horizontal distance by 1/cos(grade) on hills; the
+position method, ``ogfg.calibration_positions``, gives the horizontal scale). With a speed-
+dependent rolling radius (centrifugal tyre growth) there is no single scale: the fit returns the
+drive's **effective** one, the least-squares weighting putting it at the speed-squared-weighted
+mean of the windows; the distance-weighted mean that OG needs differs by ~0.003 % on suburbs
+drives (tyre growth 2e-3 at 30 m/s), below the std. Radius growth therefore makes the scale
+differ from the radius at standstill (+0.03 % on those drives): compare calibrations at similar
+speed profiles.
 
 **Standard deviations.** Windows do not overlap, but the errors are correlated in time (GNSS/INS
 velocity errors over seconds, slip episodes over seconds to minutes), so the formal
 ``sqrt(diag((J^T W J)^-1) sigma^2)`` (W: the robust loss' IRLS weights) is optimistic (≈ 4x on the
 simulator with realistic GT noise, see ``experiments/results/calibration_age.md``).
-The reported ``std`` is therefore a **non-overlapping block bootstrap** (Carlstein): the moving
-windows are grouped into blocks of ``block_s`` seconds (20 s, several correlation times; blocks
-never span two drives), the blocks are resampled with replacement ``n_boot`` times (default 100,
-fixed seed) and the fit is repeated from the solution (all replicates at once, re-weighted
-Gauss-Newton); ``std`` = the sample std of the replicates. Over 30 simulated drives the actual
-errors are 1.0-1.2x the bootstrap std (the bootstrap is slightly optimistic with ~30 blocks)
-and ~4x the formal std.
-The formal values are kept as ``std_formal``; their ratio shows how correlated the residuals are.
-With fewer than 10 blocks the bootstrap is not attempted and ``std`` = formal (with a warning).
+The reported ``std`` is a **non-overlapping block bootstrap** (Carlstein): the moving windows are
+grouped into blocks (never spanning two drives), the blocks are resampled with replacement
+``n_boot`` times (default 100, fixed seed) and the fit is repeated from the solution (all
+replicates at once, re-weighted Gauss-Newton). Two things keep it honest:
+
+* the block length (``block_s="auto"``, :func:`block_length`) comes from the autocorrelation of
+  the windows' gradient contributions: long enough that the covariances the blocks cut lose at
+  most 10 % of the variance, at least 20 s, and at most a tenth of the data (10 blocks; a warning
+  when that loses more than 25 %);
+* the replicates' std is multiplied by :func:`honest_std`'s small-sample factor (Student t with
+  blocks - 1 degrees of freedom, 1.06 for 30 blocks, 1.22 for 10).
+
+Over 24 realistic simulated drives per route kind the errors lie within 2 std in >= 90 % of the
+seeds for every parameter (``experiments/results/calibration_coverage.md``). The formal values are
+kept as ``std_formal``; their ratio shows how correlated the residuals are. With fewer than 5
+blocks the bootstrap is not attempted and ``std`` = formal (with a warning).
 """
 from __future__ import annotations
 
@@ -226,7 +251,7 @@ class CalibrationResult:
     initial: Calibration | None = None
     warnings: list = field(default_factory=list)
     lever_sign: float = 1.0
-    std_inflation: float = 1.0     # small-sample factor of honest_std (1: formal std)
+    std_inflation: dict | float = 1.0   # per parameter: small-sample factor of honest_std (1: formal std)
     block_s: float | None = None   # bootstrap block length used [s]
     correlation_s: float | None = None   # residual correlation length block_length found [s]
     compliance: float | None = None      # fitted rear cornering compliance [rad per m/s^2] (nuisance)
@@ -380,17 +405,48 @@ def bootstrap_replicates(s: CalibrationSamples, x: np.ndarray, blocks: np.ndarra
     return X
 
 
-def honest_std(replicates: np.ndarray, n_blocks: int) -> tuple[np.ndarray, float]:
-    """Std of block-bootstrap ``replicates`` (B, P) made honest for ``n_blocks`` independent
-    blocks: the bootstrap variance of a mean of n blocks is (n - 1) / n of the unbiased one, and
-    the estimate's error divided by it follows Student's t with n - 1 degrees of freedom, not a
-    normal law. The std is therefore multiplied by ``k = sqrt(n / (n - 1)) t_{n-1}(0.975) / 1.96``
-    so that +-1.96 std is the 95 % t interval (k = 1.06 for 30 blocks, 1.22 for 10, 1.44 for 6).
-    Returns (std (P,), k)."""
+def honest_std(replicates: np.ndarray, n_blocks: int, shares: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Std of block-bootstrap ``replicates`` (B, P) made honest for few independent blocks.
+
+    The bootstrap variance of a mean of n blocks is (n - 1) / n of the unbiased one, and the
+    estimate's error divided by it follows Student's t, not a normal law. The std is therefore
+    multiplied by ``k = sqrt(n / (n - 1)) t_nu(0.975) / 1.96`` so that +-1.96 std is the 95 % t
+    interval. With equal blocks nu = n - 1 (k = 1.06 for 30 blocks, 1.22 for 10, 1.44 for 6). When
+    a parameter's information sits in a few blocks (the lever arm in the turns, a scale in the fast
+    stretches) fewer blocks carry its variance: with ``shares`` (n, P), each block's expected share
+    of the parameters' variance (:func:`block_variance_shares`), nu is Welch-Satterthwaite's
+    ``(sum v)^2 / sum v^2 - 1`` per parameter. Returns (std (P,), k (P,)).
+    """
     from scipy.stats import norm, t
     n = int(n_blocks)
-    k = float(np.sqrt(n / (n - 1)) * t.ppf(0.975, n - 1) / norm.ppf(0.975)) if n > 1 else np.inf
+    P = replicates.shape[1]
+    if n < 2:
+        return np.full(P, np.inf), np.full(P, np.inf)
+    if shares is None:
+        nu = np.full(P, n - 1.0)
+    else:
+        v = np.asarray(shares, float)
+        nu = np.clip(v.sum(axis=0) ** 2 / np.maximum((v ** 2).sum(axis=0), 1e-300) - 1.0, 1.0, n - 1.0)
+    k = np.sqrt(n / (n - 1)) * t.ppf(0.975, nu) / norm.ppf(0.975)
     return np.std(replicates, axis=0, ddof=1) * k, k
+
+
+def block_variance_shares(H_blocks: np.ndarray) -> np.ndarray:
+    """Expected share of every block in each parameter's variance (n_blocks, P): the diagonal of
+    ``H^-1 H_b H^-1`` with H_b the block's information matrix and H their sum (for errors of one
+    level; the realised squared influences would understate the spread by the noise's kurtosis)."""
+    Hi = np.linalg.inv(H_blocks.sum(axis=0))
+    return np.einsum("ij,bjk,ki->bi", Hi, H_blocks, Hi)
+
+
+def _window_information(s: CalibrationSamples, params, blocks, loss, f_scale, lever_sign=1.0) -> np.ndarray:
+    """IRLS information matrices ``sum J^T W J`` of every block (n_blocks, P, P)."""
+    J = jacobian(params, s, lever_sign).reshape(len(s), 2, -1)
+    w = _robust_weights(residuals(params, s, lever_sign), loss, f_scale).reshape(len(s), 2)
+    Hi = np.einsum("nai,na,naj->nij", J, w, J)
+    H = np.zeros((int(blocks.max()) + 1,) + Hi.shape[1:])
+    np.add.at(H, blocks, Hi)
+    return H
 
 
 def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s: float = 0.2,
@@ -473,14 +529,16 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
                             "ones (optimistic for time-correlated errors)")
         else:
             reps = bootstrap_replicates(s, sol.x, blocks, loss, f_scale, n_boot, seed, lever_sign)
-            sd, inflation = honest_std(reps, nb)
+            shares = block_variance_shares(_window_information(s, sol.x, blocks, loss, f_scale, lever_sign))
+            sd, kk = honest_std(reps, nb, shares)
             std = {k: float(v) for k, v in zip(PARAM_NAMES, sd)}
+            inflation = {k: float(v) for k, v in zip(PARAM_NAMES, kk)}
             method = (f"block bootstrap ({n_boot} replicates, {nb} blocks of {used_block:.0f} s"
                       + (f" from the residual correlation of {corr_s:.1f} s" if corr_s is not None else "")
-                      + f"; x{inflation:.3f} for {nb} blocks)")
+                      + f"; small-sample factors {min(kk):.2f}-{max(kk):.2f})")
             if nb < MIN_BOOT_BLOCKS:
                 warnings.append(f"only {nb} blocks of {used_block:.0f} s: the std rests on few independent blocks "
-                                f"(inflated x{inflation:.2f})")
+                                f"(inflated x{min(kk):.2f}-{max(kk):.2f})")
 
     inlier = np.all(np.abs(r) < 3 * f_scale, axis=1)
     offsets = {}

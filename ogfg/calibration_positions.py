@@ -420,7 +420,7 @@ class PositionCalibrationResult:
     sequences: list
     per_drive: list
     std_method: str
-    inflation: float
+    inflation: dict              # per parameter: the small-sample factor of honest_std
     inlier_fraction: float       # fixes within f_scale (robust weight >= 0.5)
     initial: Calibration
     warnings: list = field(default_factory=list)
@@ -509,7 +509,7 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
         raise InputError("calibrate: the recordings count the wheel in different units ("
                          + ", ".join(f"{d.sequence}: {d.encoder.unit}" for d in drives) + "); one m_per_count cannot fit them all")
     import dataclasses
-    from .calibration import honest_std
+    from .calibration import block_variance_shares, honest_std
     from .og import run_og
     segment_s = auto_segment_s(drives) if segment_s is None else float(segment_s)
     d0 = drives[0].calib
@@ -551,13 +551,15 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
     reps = None
     if std_method == "bootstrap":
         reps, _ = bootstrap_replicates(data, g, L, loss, c, n_boot, seed, fit_gyro_scale)
-        sd, k = honest_std(reps, K)
-        method = (f"segment block bootstrap ({n_boot} one-step replicates, {K} segments; x{k:.3f} for "
-                  f"{K} blocks, see ogfg.calibration.honest_std)")
+        Sk, sk, _ = _reduced_system(data, g, L, np.ones(K), loss, c, pg, pl, np.zeros(4), per_segment=True)
+        sd, k = honest_std(reps, K, block_variance_shares(Sk))               # segments' information
+        method = (f"segment block bootstrap ({n_boot} one-step replicates, {K} segments; small-sample factors "
+                  f"{k[:3].min():.2f}-{k[:3].max():.2f}, see ogfg.calibration.honest_std)")
         if K < MIN_BOOT_SEGMENTS:
-            warnings.append(f"only {K} segments: the std rests on few independent blocks (inflated x{k:.2f})")
+            warnings.append(f"only {K} segments: the std rests on few independent blocks (inflated "
+                            f"x{k[:3].min():.2f}-{k[:3].max():.2f})")
     else:
-        sd, k = sd_f, 1.0
+        sd, k = sd_f, np.ones(4)
         method = "formal (ignores time-correlated GT errors)"
     std = dict(zip(("m_per_count", "x", "y"), (float(v) for v in (sd * conv)[:3])))
     cal = Calibration(m, (float(g[1]), float(g[2]), init.T_gt_wheel[2]), init.T_gt_radar, std=std,
@@ -565,5 +567,6 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                             f"segments of ~{segment_s:.0f} s, loss {loss}, fix residual sigma {sigma:.3f} m; wheel yaw "
                             f"held (not observable); std: {method}")
     return PositionCalibrationResult(cal, std, std_formal, float(g[3]), float(sd[3]), float(np.sqrt(np.mean(r ** 2))),
-                                     sigma, c, loss, float(segment_s), K, len(r), names, info, method, float(k),
+                                     sigma, c, loss, float(segment_s), K, len(r), names, info, method,
+                                     dict(zip(("m_per_count", "x", "y", "gyro_scale"), (float(v) for v in k))),
                                      float(np.mean(rn < c)), init, warnings, reps)

@@ -26,10 +26,15 @@ def _load():
 def test_honest_std_factor():
     reps = np.random.default_rng(0).standard_normal((4000, 1))
     sd, k = honest_std(reps, 10)
-    assert k == pytest.approx(np.sqrt(10 / 9) * 2.2622 / 1.96, rel=1e-3)       # t_9(0.975) = 2.2622
-    assert sd[0] == pytest.approx(k, rel=0.05)
-    assert honest_std(reps, 30)[1] == pytest.approx(1.061, abs=2e-3)
-    assert honest_std(reps, 1000)[1] == pytest.approx(1.0, abs=2e-3)
+    assert k[0] == pytest.approx(np.sqrt(10 / 9) * 2.2622 / 1.96, rel=1e-3)       # t_9(0.975) = 2.2622
+    assert sd[0] == pytest.approx(k[0], rel=0.05)
+    assert honest_std(reps, 30)[1][0] == pytest.approx(1.061, abs=2e-3)
+    assert honest_std(reps, 1000)[1][0] == pytest.approx(1.0, abs=2e-3)
+    # equal block shares: nu = n - 1; all the information in 3 of 30 blocks: nu = 2
+    even, few = np.ones((30, 1)), np.zeros((30, 1))
+    few[:3] = 1.0
+    assert honest_std(reps, 30, even)[1][0] == pytest.approx(honest_std(reps, 30)[1][0])
+    assert honest_std(reps, 30, few)[1][0] == pytest.approx(np.sqrt(30 / 29) * 4.3027 / 1.96, rel=1e-3)
 
 
 def test_block_length_follows_the_gt_error_correlation():

@@ -85,7 +85,7 @@ def test_recovers_scale_and_lever_arm_within_two_sigma(drives):
         assert z["scale_std_percent"] < 0.03 + 0.02 * sigma and z["lever_std_cm"] < 10 + 5 * sigma
         assert abs(r.gyro_scale) < 2.5 * r.gyro_scale_std + 1e-4          # the simulated gyro has no scale error
         assert r.calibration.T_gt_wheel[2] == truth.T_gt_wheel[2]          # the yaw is held, not estimated
-        assert 1.1 < r.inflation < 1.2 and r.std["m_per_count"] > 0
+        assert all(1.1 < r.inflation[k] < 2.0 for k in ("m_per_count", "x", "y")) and r.std["m_per_count"] > 0
 
 
 def test_pooled_drives_tighten_the_std(drives):

@@ -25,18 +25,21 @@ from .readers.posefiles import F4
 from .trajectory import Trajectory
 
 _FMT = "%.17g"          # every float value: the text below is byte-identical to ``_FMT % v``
-_CHUNK = 100_000        # rows formatted at a time (bounds the temporary character matrices)
+_CHUNK = 32768          # rows formatted at a time (bounds the temporary character matrices)
 
 # -- exact "%.17g" and integer text, vectorised ---------------------------------------------------
 # A field becomes a character matrix (rows x width) of ASCII codes padded with zero bytes; a row of
 # the file is its fields and separators side by side, and the file is that matrix without its zero
-# bytes (so padding may sit anywhere inside a field). Python's formatter took 4/5 of ``ogfg og``'s
-# output time on an 8 km drive; this is ~15x faster (experiments/bench_writers.py).
+# bytes (so padding may sit anywhere inside a field). TUM files are written ~5x faster than with
+# Python's "%.17g" per value (experiments/bench_writers.py), byte for byte the same.
 _LD_EXACT = np.finfo(np.longdouble).nmant >= 63          # x87 80-bit or IEEE quad long double
 _POW10 = np.cumprod(np.r_[np.longdouble(1), np.full(27, 10, np.longdouble)])   # exact: 5^27 < 2^64
 _QUAD = np.frombuffer("".join(f"{i:04d}" for i in range(10000)).encode(), np.uint8).view(np.uint32)
 _QUAD_TZ = np.array([4] + [len(str(i)) - len(str(i).rstrip("0")) for i in range(1, 10000)], np.int64)
-_ZERO, _DOT, _MINUS, _E, _PLUS = (ord(c) for c in "0.-e+")
+_KEEP = np.concatenate([np.ones((17, 3), np.uint8), np.arange(17) <= np.arange(17)[:, None]],   # row k: keep
+                       axis=1).astype(np.uint8)                                             # digits 0..k
+_ZERO, _DOT, _MINUS, _E, _PLUS, _NUL = (np.uint8(ord(c)) for c in "0.-e+\0")   # uint8: results stay uint8
+# (np.take is several times faster than fancy indexing for these table look-ups)
 
 
 def _quads(x, n: int) -> list[np.ndarray]:
@@ -54,7 +57,7 @@ def _quads(x, n: int) -> list[np.ndarray]:
 
 def _digit_chars(groups: list[np.ndarray]) -> np.ndarray:
     """Groups of 4 digits -> (N, 4 len(groups)) ASCII digits."""
-    return _QUAD[np.stack(groups, axis=1)].view(np.uint8).reshape(len(groups[0]), 4 * len(groups))
+    return np.take(_QUAD, np.stack(groups, axis=1)).view(np.uint8).reshape(len(groups[0]), 4 * len(groups))
 
 
 def g17_chars(values) -> np.ndarray:
@@ -81,7 +84,7 @@ def g17_chars(values) -> np.ndarray:
 
     def scaled(al, k):
         s = 16 - k
-        sc = al * _POW10[np.maximum(s, 0)]
+        sc = al * np.take(_POW10, np.maximum(s, 0))
         div = s < 0
         if div.any():
             sc[div] = al[div] / _POW10[-s[div]]
@@ -99,29 +102,32 @@ def g17_chars(values) -> np.ndarray:
         sc[off] = scaled(al[off], k[off])
         D[off] = np.rint(sc[off])
         low[off] = sc[off] < 1e16
-    bad = ~fast | (np.abs(np.abs((sc - D).astype(float)) - 0.5) <= 2.0 ** -8) | low | (D > 10**17)
+    bad = ~fast | (np.abs((sc - D).astype(float)) >= 0.5 - 2.0 ** -8) | low | (D > 10**17)   # |sc - D| <= 0.5
     carry = D == 10**17                   # rounded up to the next power of ten
     D[carry] = 10**16
     k += carry
     # the 17 digits; `keep`: index of the last digit %g writes (trailing zeros of the fraction go)
     top = D // 10**16
     groups = _quads(D - top * 10**16, 4)
-    dig = np.empty((n, 17), np.uint8)
+    buf = np.empty((n, 20), np.uint8)     # the 17 digits in columns 3..19: the 4-digit groups land aligned
+    dig = buf[:, 3:]
     dig[:, 0] = top + _ZERO
-    dig[:, 1:] = _digit_chars(groups)
-    tz = _QUAD_TZ[groups[3]]
+    b32 = buf.view(np.uint32)
+    for j, g in enumerate(groups):
+        b32[:, 1 + j] = np.take(_QUAD, g)
+    tz = np.take(_QUAD_TZ, groups[3])
     zeros = groups[3] == 0
     for j, g in ((4, groups[2]), (8, groups[1]), (12, groups[0])):
-        tz = np.where(zeros, j + _QUAD_TZ[g], tz)
+        tz = np.where(zeros, j + np.take(_QUAD_TZ, g), tz)
         zeros &= g == 0
     ok = ~bad
     whole = (k >= 0) & (k < 17) & ok      # ddd.ddd
     small = (k >= -4) & (k < 0) & ok      # 0.000ddd
     sci = ok & ~whole & ~small            # d.ddde+XX
     keep = np.where(whole, np.maximum(16 - tz, k), 16 - tz)
-    dig *= np.arange(17) <= keep[:, None]
+    buf *= np.take(_KEEP, keep, axis=0)   # the digits after `keep` become zero bytes
     # the layout: what the exponents present need
-    P = 2 - int(k[small].min()) if small.any() else 0        # "0." and -k-1 zeros
+    P = 1 - int(k[small].min()) if small.any() else 0        # "0." and -k-1 zeros
     J = max(int(k[whole].max()) if whole.any() else -1, 0 if sci.any() else -1)   # point slots after digits 0..J
     T = 4 if sci.any() else 0
     zero = a == 0                         # "0", "-0"
@@ -129,25 +135,28 @@ def g17_chars(values) -> np.ndarray:
     texts = [(_FMT % x).encode() for x in v[slow].tolist()]   # a loop over the values the fast path leaves out
     width = max(1 + P + 17 + J + 1 + T, max(map(len, texts), default=0))
     out = np.zeros((n, width), np.uint8)
-    out[:, 0] = np.where(np.signbit(v), _MINUS, 0)
+    out[:, 0] = (v < 0).view(np.uint8) * _MINUS     # -0.0: with the zeros below
     if P:
-        out[:, 1] = np.where(small, _ZERO, 0)
-        out[:, 2] = np.where(small, _DOT, 0)
+        out[:, 1] = np.where(small, _ZERO, _NUL)
+        out[:, 2] = np.where(small, _DOT, _NUL)
         for z in range(P - 2):
-            out[:, 3 + z] = np.where(small & (z < -k - 1), _ZERO, 0)
+            out[:, 3 + z] = np.where(small & (z < -k - 1), _ZERO, _NUL)
     c = 1 + P
     point_after = np.where(whole, k, np.where(sci, 0, -1))
     point_after[keep <= point_after] = -1                   # nothing after the point: no point
     out[:, c:c + 2 * (J + 1):2] = dig[:, :J + 1]
-    out[:, c + 1:c + 2 * (J + 1):2] = np.where(np.arange(J + 1) == point_after[:, None], _DOT, 0)
+    r = np.flatnonzero(point_after >= 0)
+    np.put(out, r * width + c + 1 + 2 * point_after[r], _DOT)
     out[:, c + 2 * (J + 1):c + J + 18] = dig[:, J + 1:]
     if T:
         ak = np.abs(k[sci])
         out[sci, -4:] = np.column_stack([np.full(len(ak), _E), np.where(k[sci] > 0, _PLUS, _MINUS),
                                          _ZERO + ak // 10, _ZERO + ak % 10])
-    out[bad] = 0
-    out[zero, 0] = np.where(np.signbit(v[zero]), _MINUS, _ZERO)
-    out[zero, 1] = np.where(np.signbit(v[zero]), _ZERO, 0)
+    if bad.any():
+        out[np.flatnonzero(bad)] = 0
+        z = np.flatnonzero(zero)
+        out[z, 0] = np.where(np.signbit(v[z]), _MINUS, _ZERO)
+        out[z, 1] = np.where(np.signbit(v[z]), _ZERO, 0)
     for i, b in zip(slow, texts):
         out[i, :len(b)] = np.frombuffer(b, np.uint8)
     return out

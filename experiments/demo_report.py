@@ -22,6 +22,7 @@ headless browser (console errors, images that decode, a screenshot).
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -74,6 +75,7 @@ def main(argv=None):
         t0 = time.perf_counter()
         p = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp, timeout=600)
         wall = time.perf_counter() - t0
+        load = os.getloadavg()[0]
         if p.returncode != 0:
             raise SystemExit(f"ogfg demo failed:\n{p.stdout}\n{p.stderr}")
         shutil.copy(demo / "trajectory.png", args.out / "demo_trajectory.png")
@@ -90,8 +92,8 @@ def main(argv=None):
     print(f"wall time {wall:.1f} s; browser check: {check}")
     md = f"""# `ogfg demo` (`python experiments/demo_report.py{' --quick' if args.quick else ''}`)
 
-`{' '.join(['ogfg', 'demo', '--out', 'DIR'])}` in a fresh interpreter: **{wall:.1f} s** wall time (imports included) on
-this machine (2 cores, shared).
+`ogfg demo --out DIR` in a fresh interpreter: **{wall:.1f} s** wall time (imports included) on this machine
+({os.cpu_count()} cores, shared: load average {load:.1f} while measuring).
 
 ```
 {table}

@@ -209,7 +209,8 @@ def _finish_run(args, drive, outputs, result=None, sources=None):
     n_flagged = int(result.slip_flags().sum()) if result is not None else None
     info = R.RunInfo(command=args.command_line, title=f"ogfg {args.command}: {drive.sequence}",
                      options=_run_options(args, result), sources=_sources(drive, sources), warnings=warnings,
-                     repairs=repairs, notes=list(result.report) if result is not None else [], stages=stages)
+                     repairs=repairs, notes=list(result.report if result is not None else (m or {}).get("report") or []),
+                     stages=stages)
     outputs.files["report"] = R.write_report(outputs.out_dir, info, m, figs, smoothed=result is not None,
                                              n_flagged=n_flagged)
     return R.summary_rows(m, result is not None, stages, n_flagged=n_flagged)

@@ -190,9 +190,13 @@ def draw_segment_errors(ax_t, ax_r, metrics: dict[str, dict]):
 # -- one-call figures ---------------------------------------------------------------------------------
 def plot_trajectories(path, gt: Trajectory | None, estimates: dict[str, Trajectory], title="", true_slip=None,
                       flagged=None):
-    """Top view of the estimates against ground truth (see :func:`draw_trajectories`)."""
+    """Top view of the estimates against ground truth (see :func:`draw_trajectories`); the figure's
+    height follows the path's aspect ratio (7 inch wide)."""
+    xy = np.concatenate([t.poses[:, :2] for t in ([gt] if gt is not None else []) + list(estimates.values())])
+    span = np.ptp(xy, axis=0) + 1e-9
+    height = float(np.clip(6.2 * span[1] / span[0] + 1.2, 3.5, 8.0))
     return save_figure(path, lambda ax: draw_trajectories(ax, gt, estimates, true_slip, flagged),
-                       figsize=(7.0, 6.0), title=title)
+                       figsize=(7.0, height), title=title)
 
 
 def plot_segment_errors(path, metrics: dict[str, dict], title=""):

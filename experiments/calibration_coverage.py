@@ -186,6 +186,32 @@ def position_rows(res, route_kind, seed, sigma_m=1.0):
     return [row]
 
 
+def ablation_rows(seeds, dur):
+    """Mean velocity-calibration scale error vs the effective truth on flat realistic drives with
+    one preset component switched off at a time (which physics biases the scale?)."""
+    try:
+        from ogfg.sim.presets import preset_fields
+        from ogfg.sim.terrain import TerrainParams
+    except ImportError:
+        return []
+    base = preset_fields("realistic")
+    base["terrain"] = TerrainParams(max_grade=0.0, camber=0.0)
+    variants = {"realistic, flat": {}, "no suspension (pitch/roll)": {"suspension": None},
+                "GT origin at axle height": {"vehicle": dataclasses.replace(base["vehicle"], gt_height_m=0.0)},
+                "no tyre growth": {"encoder": dataclasses.replace(base["encoder"], tyre_growth=0.0)},
+                "no GT noise": {"gt_noise": type(base["gt_noise"])()}}
+    rows = []
+    for name, ov in variants.items():                     # a loop per variant and seed
+        e = []
+        for seed in seeds:
+            res = simulate("nominal", "suburbs", seed, duration_s=dur, **{**base, **ov})
+            cr = calibrate([res.drive], time_offsets=False, std_method="formal")
+            e.append(100 * (cr.calibration.m_per_count / effective_scale(res, calibration_samples(res.drive)) - 1))
+        rows.append({"variant": name, "seeds": len(seeds), "mean scale error [%]": float(np.mean(e)),
+                     "scale errors [%]": " ".join(f"{v:+.4f}" for v in e)})
+    return rows
+
+
 def coverage(rows, method, variant):
     sel = [r for r in rows if r["method"] == method and r["variant"] == variant]
     out = []
@@ -230,6 +256,9 @@ def main(argv=None):
     for method, variant in (("velocity", "before"), ("velocity", "after"), (rows[-1]["method"], "after")):
         table += coverage(rows, method, variant)
     print(md_table(table))
+    abl = ablation_rows((7100, 7101) if args.quick else (7100, 7101, 7102, 7103), dur)
+    if abl:
+        print(md_table(abl))
     args.out.mkdir(parents=True, exist_ok=True)
     write_csv(args.out / "calibration_coverage.csv", table)
     write_csv(args.out / "calibration_coverage_runs.csv", rows)
@@ -248,7 +277,34 @@ the yaw is not observable from positions and held at the truth).
 {md_table(table, cols)}
 
 "within 2 std" should be >= 90 % (95 % for Gaussian errors); "mean std / RMS error" ~1 is ideal.
-"""
+
+## What made the old std optimistic, and what was done
+
+* **Cornering compliance** (side slip of the rear axle in turns, C v^2 omega sideways) looks exactly
+  like a forward lever arm C E[v^2]: "before" y is off by decimetres at 0 % coverage. Fitted as a
+  nuisance now (``fit_compliance``): y within 2 std.
+* **Few blocks, unevenly informative**: the lever arm is seen in the turns only, so a handful of
+  blocks carry it. The std is multiplied by a Student-t factor with Welch-Satterthwaite degrees of
+  freedom from the blocks' information shares (``honest_std``); the block length follows the
+  residuals' autocorrelation (``block_length``; 20-30 s for Applanix-like GT noise).
+* **Speed-dependent radius** (tyre growth): there is no single scale; the truth here is the
+  drive's effective one (+0.03 % over the standstill radius); the fit's speed^2 weighting differs
+  from the distance weighting by ~0.004 %.
+* **Rolled roads with a high GT origin**: camber and body roll move the GT origin 1.6 m above the
+  axle by h sin(roll) in the plane: the lateral lever arm the data define differs from the body-frame
+  one by 3-6 cm (compared with that effective truth here).
+* **Not fixed: suspension pitch/roll with a high GT origin biases the scale** (table below): the
+  planar model misses the GT origin's motion from the body's pitch and roll rates (omega_3D x p_3D
+  with p_z = -1.6 m). Switching off the suspension or putting the GT origin at axle height cuts the
+  mean bias from ~+0.026 % to ~+0.009 % on these flat drives (each drive +-0.01 %: the rest is not
+  resolved); GT noise does not matter. The fix needs the GT's roll and pitch rates in ``Drive.gt``
+  (Boreas pose files have ``angvel_x``/``angvel_y``): a reader change, left open. So the scale's
+  coverage stays low (54 %) on the realistic preset, and the yaw's is 87.5 % (std/RMS 0.89).
+* **Position method**: the forward lever arm (wheel frame) is biased by ~-17 cm (85 % coverage):
+  OG itself ignores the rear axle's side slip in turns (the compliance), which the per-segment
+  alignments cannot absorb; scale (90 %) and lateral lever arm (94 %) are covered.
+
+""" + (md_table(abl) if abl else "") + "\n"
     (args.out / "calibration_coverage.md").write_text(text)
     print(f"wrote {args.out / 'calibration_coverage.md'} in {time.perf_counter() - t0:.1f} s")
 

@@ -65,8 +65,10 @@ replicates at once, re-weighted Gauss-Newton). Two things keep it honest:
 * the replicates' std is multiplied by :func:`honest_std`'s small-sample factor (Student t with
   blocks - 1 degrees of freedom, 1.06 for 30 blocks, 1.22 for 10).
 
-Over 24 realistic simulated drives per route kind the errors lie within 2 std in >= 90 % of the
-seeds for every parameter (``experiments/results/calibration_coverage.md``). The formal values are
+Over 24 drives per route kind of the simulator's ``realistic`` preset the lever arm's errors lie
+within 2 std in 92-94 % of the drives, the yaw's in 88 %, the scale's in 54 % only: suspension
+pitch/roll with the GT origin 1.6 m above the wheel biases it by ~+0.02 % (omega_3D x p_3D, not in
+this planar model; ``experiments/results/calibration_coverage.md``). The formal values are
 kept as ``std_formal``; their ratio shows how correlated the residuals are. With fewer than 5
 blocks the bootstrap is not attempted and ``std`` = formal (with a warning).
 """

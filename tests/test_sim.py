@@ -214,19 +214,20 @@ def test_reverse_driving_campus(tmp_path):
     assert og_error(d)[0] <= 0.3
 
 
-def test_no_nan_anywhere(tmp_path):
-    for scen in ("nominal", "snow", "drift"):
-        r = simulate(scen, "suburbs", seed=4, duration_s=200)
-        for k, v in r.truth.as_dict().items():
-            if isinstance(v, np.ndarray):
-                assert np.all(np.isfinite(v.astype(float))), k
-        dr = r.drive
-        for a in (dr.encoder.counts, dr.imu.gyro, dr.imu.accel, dr.gt.trajectory.poses, dr.gt.body_velocity,
-                  dr.gt.yaw_rate, dr.gt_radar.poses):
-            assert np.all(np.isfinite(a))
-        out = write_boreas(r, tmp_path / scen)
-        for f in (out / "applanix").glob("*.csv"):
-            assert "nan" not in f.read_text().lower(), f
+@pytest.mark.parametrize("scen,preset", [("nominal", None), ("snow", None), ("drift", None),
+                                         ("locked_drift", "hilly"), ("wheel_spin", "consumer"), ("drift", "realistic")])
+def test_no_nan_anywhere(tmp_path, scen, preset):
+    r = simulate(scen, "suburbs", seed=4, duration_s=200, preset=preset)
+    for k, v in r.truth.as_dict().items():
+        if isinstance(v, np.ndarray):
+            assert np.all(np.isfinite(v.astype(float))), k
+    dr = r.drive
+    for a in (dr.encoder.counts, dr.imu.gyro, dr.imu.accel, dr.gt.trajectory.poses, dr.gt.body_velocity,
+              dr.gt.yaw_rate, dr.gt_radar.poses):
+        assert np.all(np.isfinite(a))
+    out = write_boreas(r, tmp_path / scen)
+    for f in (out / "applanix").glob("*.csv"):
+        assert "nan" not in f.read_text().lower(), f
 
 
 def test_same_seed_byte_identical_different_seed_differs(tmp_path):

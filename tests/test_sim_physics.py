@@ -397,3 +397,22 @@ def test_cli_choices_match_the_simulator():
     from ogfg import cli
     from ogfg.sim import PRESETS, SCENARIOS
     assert cli.SIM_SCENARIOS == SCENARIOS and cli.SIM_PRESETS == PRESETS
+
+
+def test_sim_realism_experiment_quick(tmp_path):
+    """experiments/sim_realism.py --quick runs and writes its table (the full run's numbers are in
+    experiments/results/sim_realism.md)."""
+    import csv
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    p = subprocess.run([sys.executable, str(root / "experiments" / "sim_realism.py"), "--quick", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=300, cwd=root)
+    assert p.returncode == 0, p.stderr[-3000:]
+    rows = list(csv.DictReader(open(tmp_path / "sim_realism.csv")))
+    by = {r["configuration"]: r for r in rows}
+    assert {"default", "realistic preset"} <= set(by) and (tmp_path / "sim_realism.md").is_file()
+    for r in rows:
+        assert 0 < float(r["true t_err [%]"]) < 1 and 0 < float(r["user t_err [%]"]) < 2
+    assert float(by["realistic preset"]["true t_err [%]"]) > float(by["default"]["true t_err [%]"])

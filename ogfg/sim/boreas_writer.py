@@ -4,27 +4,37 @@
 
     applanix/dmi.csv               GPSTime,pulse_count        ~100 Hz, GPSTime "s.nnnnnnnnn", count mod 2^24
     applanix/imu.csv               GPSTime,angvel_z,angvel_y,angvel_x,accelz,accely,accelx
-                                   200 Hz, seconds ("s.uuuuuu"), rad/s, m/s^2 (gravity removed),
-                                   Applanix frame (x right, y forward, z up), with noise and bias
+                                   200 Hz, seconds ("s.uuuuuu"), rad/s, m/s^2, with noise and bias
+                                   (or, ``imu_file=``, the same columns as applanix/imu_raw.csv, or
+                                   Boreas-RT imu/dmu_imu.csv ``time,wx,wy,wz,ax,ay,az``, time in ns)
     applanix/gps_post_process.csv  200 Hz, the 18 columns of the README (true Applanix-frame motion;
-                                   latitude/longitude in degrees from the UTM zone 17N inverse)
+                                   accel* = kinematic acceleration in the Applanix axes, gravity
+                                   removed; latitude/longitude in degrees from the UTM zone 17N inverse)
     applanix/radar_poses.csv       4 Hz, integer-us GPSTime + the 13 pose columns, radar frame
                                    (x forward, y right, z down: roll ~ pi)
     applanix/lidar_poses.csv       10 Hz, same columns, lidar frame (z up)
     calib/T_applanix_lidar.txt     4x4 pose of the lidar in the Applanix frame
     calib/T_radar_lidar.txt        4x4 pose of the lidar in the radar frame
     calib/ogfg_calib.yaml          the TRUE calibration (ogfg.drive.Calibration.save)
-    truth/truth.csv                200 Hz labels (columns in TRUTH_COLUMNS)
-    truth/meta.yaml                scenario, seed, route, episodes, parameters, true constants
+    truth/truth.csv                200 Hz labels (columns in TRUTH_COLUMNS; slip_kind indexes SLIP_KINDS)
+    truth/meta.yaml                scenario, seed, route, preset, episodes, parameters, true constants,
+                                   what the IMU file holds (``imu``: file, gravity_included, mount_rpy_rad,
+                                   time_offset_s, frame)
+
+The IMU file holds the simulated IMU as it is, whatever its name: the default configuration is the
+Boreas ``imu.csv`` convention (Applanix frame, gravity removed); ``ImuParams.gravity``,
+``mount_rpy`` and ``time_offset_s`` change the content, never the file name, so a reader has to
+decide from the data.
 
 Pose rows follow the devkit exactly (``pyboreas.utils.utils.yawPitchRollToRot``, implemented in
 ``ogfg.readers.boreas_poses.rot_enu_sensor``): ``C_enu_sensor = roll(r) pitch(p) yaw(heading)``,
-inverted here by :func:`rpy_from_rotation` (pyboreas' ``rotToYawPitchRoll``). For the z-up Applanix
+inverted by :func:`rpy_from_rotation` (pyboreas' ``rotToYawPitchRoll``). For the z-up Applanix
 frame this gives heading = -(CCW yaw of its x axis); for the z-down radar, roll = pi and heading =
-the yaw of its z-up twin. Velocities are ENU, of the sensor's own origin (lever arm included);
-``angvel_*`` are about the sensor's own axes (radar: angvel_z = -yaw rate). Floats are written with
-12 significant digits (easting/northing/latitude/longitude: 15; truth.csv: 10); the folder is
-byte-identical for equal seeds.
+the yaw of its z-up twin. With terrain or suspension on, the poses are 3-D (altitude, vel_up, roll,
+pitch of the tilted frames; a sensor's position includes its lever arm turned by the tilt).
+Velocities are ENU, of the sensor's own origin (lever arm included); ``angvel_*`` are about the
+sensor's own axes (radar: angvel_z = -yaw rate). Floats are written with 12 significant digits
+(easting/northing/latitude/longitude: 15; truth.csv: 10); the folder is byte-identical for equal seeds.
 """
 from __future__ import annotations
 

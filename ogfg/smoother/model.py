@@ -62,12 +62,14 @@ class SmootherOptions:
     # accelerometer / motion
     sigma_accel: float | None = None   # accel white noise incl. vibration and model error [m/s^2/sqrt(Hz)];
                                        # None: the larger of SIGMA_ACCEL_MIN and the standstill measurement
-    sigma_accel_bias_rw: float = 1e-3  # [m/s^2/sqrt(s)]
+    sigma_accel_bias_rw: float = 5e-3  # [m/s^2/sqrt(s)]: also absorbs slowly varying tilt-compensation errors of
+                                       # gravity-included MEMS IMUs (which would otherwise pull the gyro bias;
+                                       # experiments/table_robustness.py: 1e-3 .. 2e-2 compared)
     sigma_accel_bias0: float = 0.1     # [m/s^2]
     motion_q: float = 2.0              # motion-prior acceleration PSD [m^2/s^3]
     sigma_nhc: float = 0.05            # lateral velocity at the wheel [m/s]
     sigma_zupt: float = 0.01           # velocity at standstill [m/s]
-    sigma_slip: float = 0.05           # slip velocity prior [m/s] (slip-free jitter)
+    sigma_slip: float = 0.03           # slip velocity prior [m/s] (slip-free jitter; gate 3.03 sigma = 0.09 m/s)
     gnss_lever: tuple = (0.0, 0.0)     # antenna in the GT frame [m]
     gnss_robust: str = "huber"         # GNSS kernel: convex by default, so fixes are never dropped from a poor
                                        # start (a redescending kernel or GNC rejects them when the wheel is stiff)

@@ -214,3 +214,15 @@ def test_smooth_writes_slip_bias_covariance_and_metrics(tmp_path, capsys):
     assert "slip cannot be detected" in capsys.readouterr().out
     plain = json.loads((tmp_path / "plain" / "metrics.json").read_text())
     assert plain["t_err_percent"] == pytest.approx(plain["og"]["t_err_percent"], rel=1e-6)
+
+
+def test_os_errors_while_working_are_one_line(tmp_path, monkeypatch, capsys):
+    """A full disk or a permission problem after the checks: one line naming the file, exit code 2."""
+    import ogfg.readers.rosbag as rb
+
+    def refuse(path):
+        raise PermissionError(13, "Permission denied", str(path))
+    monkeypatch.setattr(rb, "bag_info", refuse)
+    assert main(["info", str(tmp_path / "x.bag")]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == f"ogfg info: error: Permission denied: {tmp_path / 'x.bag'}"

@@ -169,6 +169,7 @@ def nees(result: SmootherResult) -> dict | None:
 NEES_HIGH = 9.0        # mean NEES above 3x its expectation (3): the covariances are overconfident
 NEES_LOW = 0.3         # below a tenth: uselessly conservative
 WORSE_THAN_OG = 1.02   # smoothed error above this x OG's (plus 0.005 % absolute) is reported
+UNFLAGGED_TOL = 5e-4   # unflagged windows: smoothed error above 1.05 x OG's + this x the window's distance
 
 
 def unflagged_rpe(result: SmootherResult, ref, est_og, est_sm) -> dict | None:
@@ -202,7 +203,9 @@ def unflagged_rpe(result: SmootherResult, ref, est_og, est_sm) -> dict | None:
             d_ref = se2.between(ref.poses[a], ref.poses[b])[:, :2]
             d_est = se2.between(est.poses[a], est.poses[b])[:, :2]
         return float(np.mean(np.linalg.norm(d_ref - d_est, axis=1)))
-    return {"window_s": W * 1e-9, "n_windows": int(len(a)), "og_m": err(est_og), "smoothed_m": err(est_sm)}
+    seg = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(ref.xy, axis=0), axis=1))])
+    return {"window_s": W * 1e-9, "n_windows": int(len(a)), "og_m": err(est_og), "smoothed_m": err(est_sm),
+            "mean_distance_m": float(np.mean(seg[b] - seg[a]))}
 
 
 def consistency_warnings(result: SmootherResult, ev_og, ev_sm, metrics: dict) -> list[str]:
@@ -221,7 +224,9 @@ def consistency_warnings(result: SmootherResult, ev_og, ev_sm, metrics: dict) ->
         r = unflagged_rpe(result, ref, est_og, est_sm)
         if r is not None:
             metrics["rpe_unflagged"] = r
-            if r["smoothed_m"] > 1.05 * r["og_m"] + 1e-4:
+            # tolerance 0.05 % of the distance per window: below it, differences are noise-model details
+            # (mm per 20 m), above it the model is wrong (axes, mounting, noise levels: cm to m)
+            if r["smoothed_m"] > 1.05 * r["og_m"] + UNFLAGGED_TOL * r["mean_distance_m"]:
                 out.append(f"WARNING: on the {r['n_windows']} windows of {r['window_s']:g} s it did not flag as slipping, "
                            f"the smoother's relative-motion error is {r['smoothed_m']:.3f} m vs OG's {r['og_m']:.3f} m: "
                            "its model (noise levels, accelerometer, mounting) does not fit this vehicle")

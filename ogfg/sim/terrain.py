@@ -90,8 +90,6 @@ class Tilt:
     roll: np.ndarray           # (N,) rad, left side up
     pitch_rate: np.ndarray     # (N,) rad/s
     roll_rate: np.ndarray      # (N,) rad/s
-    road_pitch: np.ndarray     # (N,) rad: the road's share of pitch / roll
-    road_roll: np.ndarray
 
 
 def road_profile(route, p: TerrainParams | None, rng: np.random.Generator):
@@ -156,4 +154,4 @@ def body_tilt(ps, psi, profile, terrain: TerrainParams | None, suspension: Suspe
         s = suspension
         pitch += _second_order(fx, np.radians(s.pitch_gain_deg), s.pitch_hz, s.pitch_damping, dt)
         roll += _second_order(fy, np.radians(s.roll_gain_deg), s.roll_hz, s.roll_damping, dt)
-    return Tilt(alt, grade, g, pitch, roll, np.gradient(pitch, dt), np.gradient(roll, dt), road_pitch, road_roll)
+    return Tilt(alt, grade, g, pitch, roll, np.gradient(pitch, dt), np.gradient(roll, dt))

@@ -6,7 +6,9 @@ error with its reported std: the fraction of seeds with |error| <= 2 std (target
 ratio of the mean reported std to the RMS error (~1 is ideal: < 1 optimistic, >> 1 useless).
 
 * **velocity method** (``ogfg.calibration.calibrate``, GT velocities with ``APPLANIX_GT_NOISE``):
-  "before" = the old std (fixed 20 s blocks, no small-sample factor), "after" = the default now;
+  "before" = the first estimator (fixed 20 s blocks, no cornering compliance, no small-sample
+  factor), "planar" = today's estimator with the planar lever arm (``wheel_z=0``), "after" = the
+  defaults now (3-D lever arm from the GT's roll / pitch rates and the wheel 1.6 m below the GT);
 * **position method** (``ogfg.calibration_positions.calibrate_positions``): the same drives with
   their GT replaced by 1 Hz fixes of the GT origin with 1 m white noise (a plain GNSS receiver).
 
@@ -15,9 +17,10 @@ ground distance of the wheel along its axis over the calibration's moving window
 encoder counts (= the simulator's m_per_count on a drive without tyre growth or slip; with a
 speed-dependent radius it is the scale at the drive's own speeds, what OG needs). Velocities
 measure the 3-D rolling distance, fixes the horizontal one: on grades the position method's truth
-is the horizontal distance per count. The lateral lever arm's truth is the planar one the data
-define on rolled roads (:func:`effective_wheel_pose`: camber and body roll move a GT origin 1.6 m
-above the axle by ``h sin(roll)``, 3-6 cm with the realistic preset's 2 % camber).
+is the horizontal distance per count. The lever arm's truth is the simulator's wheel pose for the
+3-D model; for the planar variants (and the position method) it is the planar one the data define
+on rolled roads (:func:`effective_wheel_pose`: camber and body roll move a GT origin 1.6 m above
+the axle by ``h sin(roll)``, 3-6 cm with the realistic preset's 2 % camber).
 
     python experiments/calibration_coverage.py [--quick] [--seeds N] [--out DIR]
 
@@ -128,22 +131,27 @@ def _wheel_frame(xy, yaw):
     return -np.array([c * xy[0] + s * xy[1], -s * xy[0] + c * xy[1]])
 
 
-def velocity_rows(res, route_kind, seed):
-    """Errors and std of the velocity calibration: 'before' = the estimator as it was (fixed 20 s
-    blocks, no cornering compliance, no small-sample factor), 'after' = the defaults now."""
+VELOCITY_VARIANTS = ("before", "planar", "after")
+
+
+def velocity_rows(res, route_kind, seed, variants=VELOCITY_VARIANTS):
+    """Errors and std of the velocity calibration: 'before' = the first estimator (fixed 20 s
+    blocks, no cornering compliance, no small-sample factor, planar lever arm), 'planar' = the
+    defaults with the planar lever arm (``wheel_z=0``), 'after' = the defaults now (3-D)."""
     d = res.drive
     truth = res.truth.calib
     rows = []
-    for variant in ("before", "after"):
-        if variant == "after":
-            cr = calibrate([d], time_offsets=False)
-            k = {q: 1.0 for q in ("m_per_count", "x", "y", "yaw")}
-        else:
-            cr = calibrate([d], time_offsets=False, block_s=20.0, fit_compliance=False)
+    for variant in variants:
+        k = {q: 1.0 for q in ("m_per_count", "x", "y", "yaw")}
+        z = None if variant == "after" else 0.0
+        if variant == "before":
+            cr = calibrate([d], time_offsets=False, block_s=20.0, fit_compliance=False, wheel_z=0.0)
             k = cr.std_inflation                       # undo the small-sample factor
-        s = calibration_samples(d, cr.window_s, cr.min_speed)
+        else:
+            cr = calibrate([d], time_offsets=False, wheel_z=z)
+        s = calibration_samples(d, cr.window_s, cr.min_speed, wheel_z=z)
         m_eff = effective_scale(res, s)
-        xe, ye, _ = effective_wheel_pose(res, s)
+        xe, ye, _ = effective_wheel_pose(res, s) if z == 0.0 else truth.T_gt_wheel
         c = cr.calibration
         err = {"scale": 100 * (c.m_per_count / m_eff - 1),
                "x": 100 * (c.T_gt_wheel[0] - xe), "y": 100 * (c.T_gt_wheel[1] - ye),
@@ -187,8 +195,9 @@ def position_rows(res, route_kind, seed, sigma_m=1.0):
 
 
 def ablation_rows(seeds, dur):
-    """Mean velocity-calibration scale error vs the effective truth on flat realistic drives with
-    one preset component switched off at a time (which physics biases the scale?)."""
+    """Mean velocity-calibration errors (scale vs the effective truth; forward lever arm and yaw vs
+    the simulator's) on flat realistic drives with one preset component switched off at a time,
+    with the planar (``wheel_z=0``) and the 3-D lever arm (which physics biases what?)."""
     try:
         from ogfg.sim.presets import preset_fields
         from ogfg.sim.terrain import TerrainParams
@@ -202,13 +211,23 @@ def ablation_rows(seeds, dur):
                 "no GT noise": {"gt_noise": type(base["gt_noise"])()}}
     rows = []
     for name, ov in variants.items():                     # a loop per variant and seed
-        e = []
+        e = {z: [] for z in (0.0, None)}
         for seed in seeds:
             res = simulate("nominal", "suburbs", seed, duration_s=dur, **{**base, **ov})
-            cr = calibrate([res.drive], time_offsets=False, std_method="formal")
-            e.append(100 * (cr.calibration.m_per_count / effective_scale(res, calibration_samples(res.drive)) - 1))
-        rows.append({"variant": name, "seeds": len(seeds), "mean scale error [%]": float(np.mean(e)),
-                     "scale errors [%]": " ".join(f"{v:+.4f}" for v in e)})
+            t = res.truth.calib
+            for z in e:                                   # planar, 3-D
+                c = calibrate([res.drive], time_offsets=False, std_method="formal", wheel_z=z).calibration
+                m_eff = effective_scale(res, calibration_samples(res.drive, wheel_z=z))
+                e[z].append((100 * (c.m_per_count / m_eff - 1), 100 * (c.T_gt_wheel[1] - t.T_gt_wheel[1]),
+                             np.degrees(c.T_gt_wheel[2] - t.T_gt_wheel[2])))
+        row = {"variant": name, "seeds": len(seeds)}
+        for z, lab in ((0.0, "planar"), (None, "3-D")):
+            a = np.array(e[z])
+            row[f"{lab}: mean scale error [%]"] = float(a[:, 0].mean())
+            row[f"{lab}: scale errors [%]"] = " ".join(f"{v:+.4f}" for v in a[:, 0])
+            row[f"{lab}: mean y error [cm]"] = float(a[:, 1].mean())
+            row[f"{lab}: mean yaw error [deg]"] = float(a[:, 2].mean())
+        rows.append(row)
     return rows
 
 
@@ -250,10 +269,10 @@ def main(argv=None):
             rows += velocity_rows(res, kind, seed)
             rows += position_rows(res, kind, seed)
             print(f"{kind} seed {seed}: " + ", ".join(
-                f"{r['method']}/{r['variant']} scale {r['scale error']:+.4f}+-{r['scale std']:.4f} %" for r in rows[-3:]),
-                flush=True)
+                f"{r['method']}/{r['variant']} scale {r['scale error']:+.4f}+-{r['scale std']:.4f} %"
+                for r in rows[-len(VELOCITY_VARIANTS) - 1:]), flush=True)
     table = []
-    for method, variant in (("velocity", "before"), ("velocity", "after"), (rows[-1]["method"], "after")):
+    for method, variant in (*(("velocity", v) for v in VELOCITY_VARIANTS), (rows[-1]["method"], "after")):
         table += coverage(rows, method, variant)
     print(md_table(table))
     abl = ablation_rows((7100, 7101) if args.quick else (7100, 7101, 7102, 7103), dur)

@@ -2,29 +2,48 @@
 
 Model, for every window of ``window_s`` seconds while the vehicle moves (GT speed > ``min_speed``):
 
-    R(yaw) [s * c_dot, 0]^T = v_GT + omega x p          (both components)
+    R(yaw) [s * c_dot, C |v| omega]^T = v_GT + (w x p_3D)[:2]          (both components)
 
 * ``c_dot``: encoder counts per second over the window (a window, not one sample, so the count
   quantisation is ~1 count per window: 2.6 mm/s for Boreas at 0.2 s); ``s``: metres per count;
 * ``v_GT`` (2,), ``omega``: GT body velocity [m/s] and yaw rate [rad/s] in the GT frame, averaged
-  over the same window (exact means of the piecewise-linear signals); ``omega x p = omega [-p_y, p_x]``
-  for the wheel position ``p = (x, y)`` in the GT frame; ``yaw``: the wheel's rolling direction in the
-  GT frame; R(yaw) its rotation. Residuals in m/s.
+  over the same window (exact means of the piecewise-linear signals); ``yaw``: the wheel's rolling
+  direction in the GT frame; R(yaw) its rotation. Residuals in m/s.
+* **Lever arm.** ``p_3D = (x, y, z)`` is the wheel (axle) position in the GT frame, ``w`` the GT
+  frame's 3-D body rate: ``(w x p_3D)[:2] = omega [-y, x] + z [w_y, -w_x]``. ``x, y`` are fitted;
+  ``z`` (``wheel_z``, e.g. -1.61 m for the Boreas Applanix above the rear axle) is given and the
+  roll / pitch rates ``w_x, w_y`` come with the GT (``GroundTruth.body_rates``); the second term
+  is taken out of ``v_GT`` before the fit (:func:`gt_velocity_at_wheel_height`). Without it (GT
+  without body rates, or ``wheel_z=0``) the model is the planar one, ``omega x p``. Why it
+  matters: a GT origin h above the axle moves with the body's pitch and roll (h w_pitch forward,
+  h w_roll sideways), and on a rolled body (camber, lean in turns) the yaw rate has roll / pitch
+  axis components (w_x ~ omega sin(roll)), so the GT origin also runs on a different radius than
+  the wheel. Planar, that biased the scale by +0.02 % (the lean in turns grows with u omega, so
+  h omega sin(roll) ~ u omega^2 looks like distance) and moved the lateral lever arm by
+  h sin(roll) (3-6 cm at 2 % camber) on the simulator's realistic preset
+  (``experiments/results/calibration_coverage.md``).
 * **Sign**: ``p`` is the wheel's position in the GT frame, so the wheel point moves with
   ``v_GT + omega x p`` (rigid-body kinematics). The paper prints ``v_GT - omega x p``, which holds
   for ``p`` pointing from the wheel to the GT origin. The fit alone cannot tell the two apart (the
   flipped model is the same model with ``p -> -p``, equally good residuals), so the sign is fixed by
   the meaning of ``p``: ``tests/test_calibration.py`` shows, on a simulated vehicle with a known
   lever arm, that the flipped sign gives a clearly worse fit at the true lever arm and a lever arm
-  on the wrong side of the car when fitted (``lever_sign=-1`` reproduces the paper's equation).
+  on the wrong side of the car when fitted (``lever_sign=-1`` reproduces the paper's equation;
+  it flips the planar term only).
 
 The lateral component is the non-holonomic assumption for a rear wheel, corrected for the rear
 axle's **cornering compliance** C (``fit_compliance``, default on): in a turn a real tyre runs at a
-side-slip angle C a_lat, so the wheel moves sideways at ``C d^2 omega`` (d = m c_dot): the wheel
-velocity is ``[d, C d^2 omega]`` in the wheel frame. Without C that side slip looks exactly like a
-forward lever arm ``C E[v^2]`` (24 cm on a simulated car with 0.45 deg per m/s^2, 8 std off,
-``tests/test_calibration_coverage.py``); C is reported as a nuisance (``compliance``, rad per
-m/s^2) and separates from the lever arm through turns at different speeds.
+side-slip angle C a_lat, so the rear axle (every point of it: the wheel too) moves sideways at
+``C u^2 omega``: the wheel velocity is ``[d, C u^2 omega]`` in the wheel frame (d = m c_dot).
+``u`` is the speed of the rear-axle centre, whose lateral acceleration u omega sets the slip; we
+take the GT speed ``|v_GT|`` (the window mean), exact for a GT origin on the car's centre line
+(Boreas: 1 cm off it). The wheel's own speed ``d = u - omega h`` (h: its distance from the
+centre line) would leave a lateral term ``2 C h d omega^2``, always of one sign, which biased the
+yaw by -0.003 deg (half its std) and the forward lever arm by +0.5 cm on the realistic preset.
+Without C that side slip looks exactly like a forward lever arm ``C E[v^2]`` (24 cm on a
+simulated car with 0.45 deg per m/s^2, 8 std off, ``tests/test_calibration_coverage.py``); C is
+reported as a nuisance (``compliance``, rad per m/s^2) and separates from the lever arm through
+turns at different speeds.
 
 Windows with wheel slip violate both components, so robust losses are available. Default
 ``loss="cauchy"`` with ``f_scale = 0.05`` m/s (≈ 5x the residual of a good GNSS/INS at 0.2 s
@@ -99,11 +118,16 @@ TIME_OFFSET_WARN_S = 0.020
 class CalibrationSamples:
     stamps: np.ndarray        # window centres, int64 ns
     count_rate: np.ndarray    # counts/s
-    v_gt: np.ndarray          # (N, 2) m/s, GT frame
+    v_gt: np.ndarray          # (N, 2) m/s, GT frame: GT velocity of the point at the wheel's height
     omega: np.ndarray         # (N,) rad/s
     sequence: np.ndarray      # (N,) index of the drive each window comes from
     lo: np.ndarray = None     # window starts / ends, int64 ns (the GT clock)
     hi: np.ndarray = None
+    speed: np.ndarray = None  # (N,) m/s: |v_gt|, the speed in the compliance term
+
+    def __post_init__(self):
+        if self.speed is None:
+            self.speed = np.linalg.norm(np.asarray(self.v_gt, float).reshape(-1, 2), axis=1)
 
     def __len__(self):
         return len(self.stamps)
@@ -111,7 +135,7 @@ class CalibrationSamples:
     @classmethod
     def concatenate(cls, parts: list["CalibrationSamples"]) -> "CalibrationSamples":
         return cls(*(np.concatenate([getattr(p, f) for p in parts])
-                     for f in ("stamps", "count_rate", "v_gt", "omega", "sequence", "lo", "hi")))
+                     for f in ("stamps", "count_rate", "v_gt", "omega", "sequence", "lo", "hi", "speed")))
 
 
 def window_mean(stamps, values, lo, hi):
@@ -137,12 +161,39 @@ def _check_gt(drive: Drive, what: str):
     return gt
 
 
+def drive_wheel_z(drive: Drive, wheel_z: float | None = None) -> float | None:
+    """The wheel height [m] the 3-D lever-arm term uses for ``drive``: ``wheel_z`` if given, else the
+    GT's own (``GroundTruth.wheel_z``); None (planar model) when the GT has no body rates or no
+    height is known."""
+    gt = drive.gt
+    if gt is None or gt.body_rates is None:
+        return None
+    z = gt.wheel_z if wheel_z is None else wheel_z
+    return None if z is None else float(z)
+
+
+def gt_velocity_at_wheel_height(gt, wheel_z: float | None) -> np.ndarray:
+    """GT body velocity (N, 2) [m/s, GT frame] of the point ``(0, 0, wheel_z)`` of the GT frame:
+    ``v_GT + (w x [0, 0, z])[:2] = v_GT + z [w_y, -w_x]`` with ``w = GroundTruth.body_rates``
+    (rad/s about the GT frame's own axes). Adding the planar ``omega x (x, y)`` then gives the
+    velocity of the wheel point ``(x, y, z)``. ``wheel_z`` None or 0: ``v_GT`` itself."""
+    v = np.asarray(gt.body_velocity, float)
+    if not wheel_z or gt.body_rates is None:
+        return v
+    w = np.asarray(gt.body_rates, float)
+    if w.shape != (len(v), 3) or not np.all(np.isfinite(w)):
+        raise InputError(f"{gt.source or 'ground truth'}: body_rates must be a finite (N, 3) array matching "
+                         f"the {len(v)} GT samples, got shape {w.shape}")
+    return v + float(wheel_z) * np.column_stack([w[:, 1], -w[:, 0]])
+
+
 def calibration_samples(drive: Drive, window_s: float = 0.2, min_speed: float = 1.0,
-                        time_offset_s: float = 0.0, index: int = 0) -> CalibrationSamples:
+                        time_offset_s: float = 0.0, index: int = 0, wheel_z: float | None = None) -> CalibrationSamples:
     """Non-overlapping windows (on the GT clock) with encoder count rate and window-mean GT
-    velocity / yaw rate; only windows whose mean GT speed exceeds ``min_speed`` m/s are kept
-    (stationary-free). ``time_offset_s`` is added to the encoder stamps (to test or apply a clock
-    offset)."""
+    velocity (of the GT frame's point at the wheel's height, :func:`gt_velocity_at_wheel_height`
+    with :func:`drive_wheel_z`) and yaw rate; only windows whose mean GT speed exceeds
+    ``min_speed`` m/s are kept (stationary-free). ``time_offset_s`` is added to the encoder stamps
+    (to test or apply a clock offset)."""
     gt = _check_gt(drive, "calibration")
     if not window_s > 0 or window_s > 60:
         raise InputError(f"window must be in (0, 60] s, got {window_s}")
@@ -161,23 +212,25 @@ def calibration_samples(drive: Drive, window_s: float = 0.2, min_speed: float = 
     ef = (enc_t - enc_t[0]).astype(float)
     c = drive.encoder.counts.astype(float)
     rate = (np.interp((hi - enc_t[0]).astype(float), ef, c) - np.interp((lo - enc_t[0]).astype(float), ef, c)) / (w * 1e-9)
-    v = window_mean(g_t, gt.body_velocity, lo, hi)
+    v = window_mean(g_t, gt_velocity_at_wheel_height(gt, drive_wheel_z(drive, wheel_z)), lo, hi)
     om = window_mean(g_t, gt.yaw_rate, lo, hi)
-    keep = np.linalg.norm(v, axis=1) > min_speed
+    speed = np.linalg.norm(v, axis=1)
+    keep = speed > min_speed
     return CalibrationSamples(((lo + hi) // 2)[keep], rate[keep], v[keep], om[keep],
-                              np.full(int(keep.sum()), index), lo[keep], hi[keep])
+                              np.full(int(keep.sum()), index), lo[keep], hi[keep], speed[keep])
 
 
 def residuals(params, s: CalibrationSamples, lever_sign: float = 1.0) -> np.ndarray:
-    """Stacked 2-D residuals ``R(yaw)[d, C d^2 omega] - (v_GT + lever_sign omega x p)`` [m/s] with
-    ``d = m c_dot``. ``params`` = (m, x, y, yaw) or (m, x, y, yaw, C): C [rad per m/s^2] is the rear
-    axle's cornering compliance (side-slip angle per lateral acceleration d omega; 0 with four
-    params). ``lever_sign=-1`` is the paper's printed equation (see the module docstring)."""
+    """Stacked 2-D residuals ``R(yaw)[d, C u^2 omega] - (v_GT + lever_sign omega x p)`` [m/s] with
+    ``d = m c_dot``, ``u = |v_GT|`` (``s.speed``) and ``v_GT`` at the wheel's height. ``params`` =
+    (m, x, y, yaw) or (m, x, y, yaw, C): C [rad per m/s^2] is the rear axle's cornering compliance
+    (side-slip angle per lateral acceleration u omega; 0 with four params). ``lever_sign=-1`` is the
+    paper's printed equation (see the module docstring)."""
     m, px, py, yaw = params[:4]
     C = params[4] if len(params) > 4 else 0.0
     c, sn = np.cos(yaw), np.sin(yaw)
     d = m * s.count_rate
-    vl = C * d * d * s.omega
+    vl = C * s.speed ** 2 * s.omega
     r = np.empty((len(d), 2))
     r[:, 0] = c * d - sn * vl - s.v_gt[:, 0] + lever_sign * s.omega * py
     r[:, 1] = sn * d + c * vl - s.v_gt[:, 1] - lever_sign * s.omega * px
@@ -192,18 +245,18 @@ def jacobian(params, s: CalibrationSamples, lever_sign: float = 1.0) -> np.ndarr
     n = len(s.count_rate)
     cr, om = s.count_rate, s.omega
     d = m * cr
-    vl = C * d * d * om
-    dvl_dm = 2 * C * d * cr * om
+    u2 = s.speed ** 2
+    vl = C * u2 * om
     J = np.zeros((n, 2, len(params)))
-    J[:, 0, 0] = c * cr - sn * dvl_dm
-    J[:, 1, 0] = sn * cr + c * dvl_dm
+    J[:, 0, 0] = c * cr
+    J[:, 1, 0] = sn * cr
     J[:, 1, 1] = -lever_sign * om
     J[:, 0, 2] = lever_sign * om
     J[:, 0, 3] = -sn * d - c * vl
     J[:, 1, 3] = c * d - sn * vl
     if len(params) > 4:
-        J[:, 0, 4] = -sn * d * d * om
-        J[:, 1, 4] = c * d * d * om
+        J[:, 0, 4] = -sn * u2 * om
+        J[:, 1, 4] = c * u2 * om
     return J.reshape(2 * n, len(params))
 
 
@@ -257,6 +310,7 @@ class CalibrationResult:
     block_s: float | None = None   # bootstrap block length used [s]
     correlation_s: float | None = None   # residual correlation length block_length found [s]
     compliance: float | None = None      # fitted rear cornering compliance [rad per m/s^2] (nuisance)
+    wheel_z: dict = field(default_factory=dict)   # sequence -> wheel height used [m] (None: planar lever arm)
 
     def fit_dict(self) -> dict:
         """What ``save_result`` writes under ``fit:`` besides the calibration itself."""
@@ -265,7 +319,7 @@ class CalibrationResult:
                 "loss": self.loss, "f_scale_mps": self.f_scale, "inlier_fraction": self.inlier_fraction,
                 "std_method": self.std_method, "std_formal": self.std_formal, "std_inflation": self.std_inflation,
                 "bootstrap_block_s": self.block_s, "residual_correlation_s": self.correlation_s,
-                "rear_compliance_rad_per_mps2": self.compliance,
+                "rear_compliance_rad_per_mps2": self.compliance, "wheel_z_m": dict(self.wheel_z),
                 "sequences": list(self.sequences), "n_windows_per_sequence": dict(self.n_windows_per_drive),
                 "time_offsets_s": {k: v["offset_s"] for k, v in self.time_offsets.items()},
                 "initial": self.initial.to_dict() if self.initial is not None else None,
@@ -289,6 +343,10 @@ class CalibrationResult:
                  *([f"  rear cornering compliance {np.degrees(self.compliance):+.3f} deg per m/s^2 "
                     f"(std {np.degrees(sd['compliance']):.3f}; nuisance: side slip in turns)"] if self.compliance is not None else []),
                  f"  residual rms {self.residual_rms:.4f} m/s (wheel-lateral {self.residual_rms_lateral:.4f} m/s)"]
+        zs = sorted({z for z in self.wheel_z.values() if z})
+        if zs:
+            lines.append(f"  lever arm 3-D: GT roll / pitch rates with the wheel at z {', '.join(f'{z:+.2f}' for z in zs)} m "
+                         "in the GT frame")
         if self.initial is not None:
             i = self.initial
             lines.append(f"  change from the initial values: scale {100 * (m / i.m_per_count - 1):+.3f} %, "
@@ -454,7 +512,8 @@ def _window_information(s: CalibrationSamples, params, blocks, loss, f_scale, le
 def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s: float = 0.2,
               min_speed: float = 1.0, loss: str = "cauchy", f_scale: float = 0.05,
               std_method: str = "bootstrap", n_boot: int = 100, block_s: float | str = "auto", seed: int = 0,
-              time_offsets: bool = True, lever_sign: float = 1.0, fit_compliance: bool = True) -> CalibrationResult:
+              time_offsets: bool = True, lever_sign: float = 1.0, fit_compliance: bool = True,
+              wheel_z: float | None = None) -> CalibrationResult:
     """Least-squares wheel calibration over one or many drives (see the module docstring).
 
     ``initial``: starting values (default: the Boreas defaults of ``ogfg.drive``; the radar
@@ -464,7 +523,10 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
     estimate the encoder-vs-GT clock offset of every drive (:func:`time_offset`, warns above 20 ms;
     not applied). ``lever_sign=-1`` fits the paper's printed equation (for the sign check only).
     ``fit_compliance``: also fit the rear axle's cornering compliance C (a nuisance; without it a
-    real car's side slip in turns, C v^2 omega, biases the forward lever arm by C E[v^2])."""
+    real car's side slip in turns, C v^2 omega, biases the forward lever arm by C E[v^2]).
+    ``wheel_z``: the wheel axle's height in the GT frame [m] for the 3-D lever-arm term (module
+    docstring); default None = each drive's ``GroundTruth.wheel_z``; 0 = the planar model. Drives
+    whose GT has no body rates use the planar model (``fit_dict()['wheel_z_m']`` says which)."""
     if not drives:
         raise InputError("calibrate: no drives given")
     if loss not in ("linear", "soft_l1", "huber", "cauchy"):
@@ -475,14 +537,20 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
         raise InputError(f"calibrate: std_method must be 'bootstrap' or 'formal', got {std_method!r}")
     if not min_speed >= 0:
         raise InputError(f"calibrate: min_speed must be >= 0, got {min_speed}")
-    parts = [calibration_samples(d, window_s, min_speed, index=i) for i, d in enumerate(drives)]
+    if wheel_z is not None and not np.isfinite(wheel_z):
+        raise InputError(f"calibrate: wheel_z must be a finite height in metres, got {wheel_z}")
+    parts = [calibration_samples(d, window_s, min_speed, index=i, wheel_z=wheel_z) for i, d in enumerate(drives)]
     s = CalibrationSamples.concatenate(parts)
     names = [d.sequence for d in drives]
+    heights = {d.sequence: drive_wheel_z(d, wheel_z) for d in drives}
     per_drive = {}
     for n, p in zip(names, parts):
         per_drive[n] = per_drive.get(n, 0) + len(p)
     warnings = [f"{n}: no moving windows (GT speed > {min_speed} m/s); it does not contribute"
                 for n, p in zip(names, parts) if len(p) == 0]
+    if wheel_z:
+        warnings += [f"{d.sequence}: the GT has no roll / pitch rates: planar lever arm (wheel_z={wheel_z:g} m unused)"
+                     for d in drives if d.gt is not None and d.gt.body_rates is None]
     if len(s) < MIN_WINDOWS:
         raise InputError(f"calibrate: only {len(s)} moving windows of {window_s} s (GT speed > {min_speed} m/s) in "
                          f"{', '.join(names)}; need at least {MIN_WINDOWS} (drive more, or lower --min-speed)")
@@ -550,7 +618,7 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
             sel = (s.sequence == i) & inlier
             if sel.sum() < 20:
                 continue
-            off, rho = time_offset(d, calib=cal_fit, centres=s.stamps[sel])
+            off, rho = time_offset(d, calib=cal_fit, centres=s.stamps[sel], wheel_z=heights[d.sequence])
             offsets[d.sequence] = {"offset_s": off, "corr": rho}
             if abs(off) > TIME_OFFSET_WARN_S:
                 warnings.append(f"{d.sequence}: encoder clock offset {1000 * off:+.0f} ms against the GT "
@@ -558,14 +626,16 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
                                 "check the stamps")
     inl = float(np.mean(inlier))
     radar = init.T_gt_radar if init.T_gt_radar is not None else drives[0].calib.T_gt_radar
+    zs = sorted({z for z in heights.values() if z})
+    lever = (f"3-D lever arm (wheel z {', '.join(f'{z:+.2f}' for z in zs)} m)" if zs else "planar lever arm")
     cal = Calibration(m, (px, py, yaw), radar, std={k: std[k] for k in PARAM_NAMES[:4]},
                       notes=f"ogfg calibrate: {len(drives)} drive(s) ({', '.join(names)}), {len(s)} windows of "
-                            f"{window_s} s, loss {loss}, residual rms {rms:.4f} m/s, std: {method}")
+                            f"{window_s} s, loss {loss}, {lever}, residual rms {rms:.4f} m/s, std: {method}")
     return CalibrationResult(cal, std, rms, float(np.sqrt(np.mean(lat ** 2))), len(s), float(sol.cost),
                              std_formal, method, loss, f_scale, window_s, min_speed, names, per_drive, offsets,
                              inl, init, warnings, lever_sign, inflation,
                              None if used_block is None else float(used_block), corr_s,
-                             float(sol.x[4]) if fit_compliance else None)
+                             float(sol.x[4]) if fit_compliance else None, heights)
 
 
 def save_result(result: CalibrationResult, path) -> Path:
@@ -596,7 +666,8 @@ def _plain(x):
 
 
 def time_offset(drive: Drive, calib: Calibration | None = None, max_offset_s: float = 1.0,
-                step_s: float = 0.005, centres: np.ndarray | None = None) -> tuple[float, float]:
+                step_s: float = 0.005, centres: np.ndarray | None = None,
+                wheel_z: float | None = None) -> tuple[float, float]:
     """Clock offset [s] to add to the encoder stamps that best aligns the encoder speed with the GT
     (cross-correlation; a loop over the ``step_s`` candidate offsets, parabolic refinement of the
     peak), and the peak correlation coefficient.
@@ -604,8 +675,9 @@ def time_offset(drive: Drive, calib: Calibration | None = None, max_offset_s: fl
     Both speeds are 0.2 s means (encoder: count difference; GT: the exact mean of the piecewise-
     linear signal), at ``centres`` (int64 ns, e.g. the slip-free calibration windows; default: a
     20 Hz grid over the overlap). With ``calib``, the encoder speed is compared with the signed GT
-    velocity of the wheel point along the wheel axis (lever arm included); without, with the GT
-    speed. Slip (a locked or spinning wheel) biases the estimate: pass slip-free ``centres``."""
+    velocity of the wheel point along the wheel axis (lever arm included, 3-D with ``wheel_z`` as
+    in :func:`calibrate`); without, with the GT speed. Slip (a locked or spinning wheel) biases the
+    estimate: pass slip-free ``centres``."""
     gt = drive.gt
     if gt is None:
         raise InputError(f"{drive.sequence}: time offset needs ground truth")
@@ -613,7 +685,7 @@ def time_offset(drive: Drive, calib: Calibration | None = None, max_offset_s: fl
     tg = (ref - ref[0]) * 1e-9
     if calib is not None and gt.body_velocity is not None and gt.yaw_rate is not None:
         px, py, yaw = calib.T_gt_wheel
-        vp = gt.body_velocity + gt.yaw_rate[:, None] * np.array([-py, px])
+        vp = gt_velocity_at_wheel_height(gt, drive_wheel_z(drive, wheel_z)) + gt.yaw_rate[:, None] * np.array([-py, px])
         v_ref = se2.rotate(np.full(len(vp), -yaw), vp)[:, 0]
     elif gt.body_velocity is not None:
         v_ref = np.linalg.norm(gt.body_velocity, axis=1)

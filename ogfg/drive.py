@@ -94,11 +94,21 @@ class GroundTruth:
 
     ``body_velocity`` ``(N, 2)`` m/s and ``yaw_rate`` ``(N,)`` rad/s are expressed in the GT frame
     when the source provides them (Boreas does), else None.
+
+    3-D extras, when the source has them (Boreas pose files and the simulator do; None otherwise):
+    ``body_rates`` ``(N, 3)`` rad/s, the angular rate of the GT frame about its own x, y, z axes
+    (Boreas ``angvel_x, angvel_y, angvel_z``; column z is ``yaw_rate``'s axis), and ``wheel_z`` [m],
+    the encoder wheel's axle height in the GT frame (z up: negative below the GT origin; Boreas
+    about -1.61 m, the simulator ``-VehicleParams.gt_height_m``). With both, the velocity
+    calibration takes the 3-D lever-arm velocity ``w x (x, y, wheel_z)`` of the wheel instead of
+    the planar ``yaw_rate x (x, y)`` (``ogfg.calibration``).
     """
     trajectory: Trajectory
     body_velocity: np.ndarray | None = None
     yaw_rate: np.ndarray | None = None
     source: str = ""
+    body_rates: np.ndarray | None = None
+    wheel_z: float | None = None
 
     @property
     def stamps(self):

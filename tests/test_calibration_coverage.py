@@ -89,7 +89,7 @@ def test_coverage_machinery_on_a_few_seeds(tmp_path):
         res = simulate("nominal", "suburbs", seed, duration_s=300, **over)
         rows += mod.velocity_rows(res, "suburbs", seed)
         rows += mod.position_rows(res, "suburbs", seed)
-    assert len(rows) == 9 and {r["variant"] for r in rows} == {"before", "after"}
+    assert len(rows) == 12 and {r["variant"] for r in rows} == {"before", "planar", "after"}
     after = mod.coverage(rows, "velocity", "after")
     assert [r["parameter"] for r in after] == ["scale", "x", "y", "yaw"]
     for r in after:

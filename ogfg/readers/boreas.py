@@ -19,6 +19,13 @@ Layout read (paths relative to the sequence folder; formats in ``../shared/READM
   ``meta['enu_origin']``): ``applanix/gps_post_process.csv`` if present, else
   ``applanix/lidar_poses.csv`` through ``calib/T_applanix_lidar.txt``, else ``radar_poses.csv``
   through T_applanix_radar (lever-arm term included, see ``boreas_poses.PoseFile.transformed``).
+  Its ``body_rates`` are the Applanix frame's ``angvel_x, angvel_y, angvel_z`` (rad/s about its own
+  axes: x right, y forward, z up) and ``wheel_z`` the encoder wheel's height in it
+  (:func:`boreas_wheel_z`: Boreas-RT ``calib/T_applanix_wheel.txt`` > a simulated folder's
+  ``truth/meta.yaml`` (``-vehicle.gt_height_m``) > the original Boreas rig, -1.61 m), for the
+  velocity calibration's 3-D lever arm (``ogfg.calibration``). Measured on the real lidar poses
+  (10 Hz): ``angvel_x/y`` carry ~0.04 rad/s of sample-to-sample noise (aliased vibration?) that
+  the velocities do not show, i.e. ~0.05 m/s on the wheel-height velocity of a 0.2 s window.
 * leaderboard reference: ``Drive.gt_radar`` = the radar frame's z-up twin from ``radar_poses.csv``;
   ``Drive.output_stamps`` = the radar stamps.
 * calibration precedence: ``calib`` argument > ``calib/ogfg_calib.yaml|.yml|.json`` >
@@ -60,6 +67,7 @@ GT_FILES = {"gps": "applanix/gps_post_process.csv", "lidar": "applanix/lidar_pos
 APPLANIX_IMU_COLUMNS = ["angvel_z", "angvel_y", "angvel_x", "accelz", "accely", "accelx"]
 DMU_COLUMNS = ["wx", "wy", "wz", "ax", "ay", "az"]
 
+BOREAS_WHEEL_Z = -1.61             # m: the rear-left wheel's height in the Applanix frame (original Boreas rig)
 MOVING_SPEED_MPS = 1.0             # "moving" for the GT consistency checks
 YAW_FLIP_CORR = -0.5               # gyro vs GT yaw-rate correlation below this raises
 
@@ -256,6 +264,29 @@ def _T_applanix_radar_from_files(calib_dir: Path):
     return None
 
 
+def boreas_wheel_z(seq_dir) -> tuple[float, str]:
+    """Height [m] of the encoder wheel in the Applanix frame (z up, negative below its origin) and
+    where it came from: the z of Boreas-RT's ``calib/T_applanix_wheel.txt``, else the simulator's
+    ``truth/meta.yaml`` (``-parameters.vehicle.gt_height_m``: the GT origin's height above the rear
+    axle), else :data:`BOREAS_WHEEL_Z` (the original Boreas rig: ~1.61 m below)."""
+    seq = Path(seq_dir)
+    wf = seq / "calib" / "T_applanix_wheel.txt"
+    if wf.is_file():
+        return float(read_calib_matrix(wf)[2, 3]), "calib/T_applanix_wheel.txt"
+    mf = seq / "truth" / "meta.yaml"
+    if mf.is_file():
+        import yaml
+        try:
+            meta = yaml.safe_load(mf.read_text()) or {}
+            h = float(((meta.get("parameters") or {}).get("vehicle") or {}).get("gt_height_m", 0.0))
+        except (yaml.YAMLError, AttributeError, TypeError, ValueError) as e:
+            raise InputError(f"{mf}: cannot read parameters.vehicle.gt_height_m ({e})") from None
+        if not np.isfinite(h):
+            raise InputError(f"{mf}: parameters.vehicle.gt_height_m is not finite: {h}")
+        return -h, "truth/meta.yaml (simulator: -vehicle.gt_height_m)"
+    return BOREAS_WHEEL_Z, f"the Boreas rig ({BOREAS_WHEEL_Z} m)"
+
+
 def read_boreas_gt(seq_dir, which: str = "auto", origin=None, T_gt_radar=None):
     """Applanix-frame planar ground truth of a sequence.
 
@@ -298,7 +329,8 @@ def read_boreas_gt(seq_dir, which: str = "auto", origin=None, T_gt_radar=None):
         if origin is None:
             origin = np.round(pf.position[0, :2])
         traj, v, w = pf.planar(origin, frame="applanix")
-        return GroundTruth(traj, v, w, source=src), pf, kind, src
+        z, _ = boreas_wheel_z(seq)
+        return GroundTruth(traj, v, w, source=src, body_rates=pf.twin_body_rates(), wheel_z=z), pf, kind, src
     if which != "auto":
         raise InputError(f"{seq}: cannot build ground truth from '{which}': " + "; ".join(reasons))
     return None, None, None, "; ".join(reasons)
@@ -424,6 +456,7 @@ def read_boreas(seq_dir, gyro: str = "auto", calib=None, gt: str = "auto", max_g
             notes.append(f"no ground truth: {gt_src}")
         else:
             sources["gt"] = gt_src
+            sources["wheel_z"] = f"{gt_obj.wheel_z:+.2f} m: {boreas_wheel_z(seq)[1]}"
     if gt_obj is not None:
         origin = gt_obj.trajectory.meta["enu_origin"]
     elif radar_pf is not None:

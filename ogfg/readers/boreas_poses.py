@@ -11,7 +11,10 @@ Conventions (pyboreas ``yawPitchRollToRot``; verified on boreas-2021-09-02-11-42
 * Body velocity ``v_sensor = C_enu_sensor^T [vel_east, vel_north, vel_up]``; the planar part is
   rotated into the z-up twin the same way. ``angvel_z`` is about the sensor's own z axis, so the
   counter-clockwise planar yaw rate is ``+angvel_z`` for a z-up sensor and ``-angvel_z`` for a
-  z-down one.
+  z-down one. All three ``angvel_x, angvel_y, angvel_z`` are body rates about the sensor's own
+  axes (checked on boreas-2021-09-02-11-42: they correlate +0.6 at 10 Hz (+1.000 for z) with the
+  rates of consecutive rotations ``log(C_k^T C_k+1) / dt``, and ~0 with those of other Euler
+  conventions); :meth:`PoseFile.twin_body_rates` gives them about the z-up twin's axes.
 * Stamps: integer microseconds in most sequences, nanoseconds in some (detected from the
   magnitude), decimal seconds in ``gps_post_process.csv``.
 * Another frame rigidly attached to a pose file's sensor (e.g. the Applanix frame from
@@ -114,6 +117,12 @@ class PoseFile:
 
     def __len__(self):
         return len(self.stamps)
+
+    def twin_body_rates(self) -> np.ndarray:
+        """(N, 3) body rates [rad/s] about the axes of the frame's z-up twin: ``angvel`` for a z-up
+        frame, ``F angvel`` (x kept, y and z negated) for a z-down one (z is ``planar``'s yaw rate)."""
+        down = self.C[:, 2, 2] < 0
+        return self.angvel * np.where(down[:, None], [1.0, -1.0, -1.0], 1.0)
 
     def planar(self, origin=None, frame="sensor", devkit: bool = False) -> tuple[Trajectory, np.ndarray, np.ndarray]:
         """(trajectory in a local ENU plane, planar body velocity (N, 2), CCW yaw rate (N,)).

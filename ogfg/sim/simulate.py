@@ -348,7 +348,8 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
         gt_v_world = g3.v_world + g3.C[:, :, 0] * dv[:, :1] + g3.C[:, :, 1] * dv[:, 1:]
     gt_w_body = np.column_stack([g3.w_body[:, :2], gt_omega])
     gt = GroundTruth(gt_traj, gt_v_body, gt_omega,
-                     source="simulator" + (" (with GT velocity / yaw-rate noise)" if cfg.gt_noise.enabled else ""))
+                     source="simulator" + (" (with GT velocity / yaw-rate noise)" if cfg.gt_noise.enabled else ""),
+                     body_rates=gt_w_body, wheel_z=-float(cfg.vehicle.gt_height_m))
 
     T_A_R = cfg.T_applanix_radar
     T_gt_radar = planar_extrinsic(T_A_R)

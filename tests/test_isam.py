@@ -7,7 +7,8 @@ from factors import se2
 from ogfg.og import run_og
 from ogfg.sim import simulate
 from ogfg.smoother import SmootherOptions, smooth
-from ogfg.smoother.isam import IncrementalInfo, _multi_key_factors, default_isam_params, key, smooth_incremental
+from ogfg.smoother.isam import IncrementalInfo, default_isam_params, key, smooth_incremental
+from ogfg.smoother.problem import multi_key_factor
 
 OG_ONLY = dict(accel=False, motion_prior=False, nhc=False, zupt=False, fix_bias=True, robust="none")
 
@@ -37,15 +38,17 @@ def _pos_diff(a, b):
     return float(np.linalg.norm(a.X[:, :2] - b.X[:, :2], axis=1).max())
 
 
-@pytest.mark.parametrize("keys, chart", [("single", "vector"), ("merged", "pose2")])
-def test_final_equals_batch_gaussian(drift, gaussian, keys, chart):
+def test_final_equals_batch_gaussian(drift, gaussian):
     drive, og = drift
     batch, best, opt = gaussian
-    res = smooth_incremental(drive, opt, og=og, keys=keys, chart=chart)
+    res = smooth_incremental(drive, opt, og=og)
     assert isinstance(res.info, IncrementalInfo) and res.info.converged
-    assert res.info.factors_refreshed > 0                      # the online refresh did something
+    assert res.info.factors_refreshed > 0                      # the online relinearisation did something
+    # only what was stale was relinearised at the end: fewer than a full pass over the drive per pass
+    n_refreshable = sum(len(g) for g in res.model.problem.groups if g.name in ("wheel", "accel", "nhc", "pose_prior"))
+    assert 0 < sum(res.info.final_refreshed) and max(res.info.final_refreshed) < n_refreshable
     d = _pos_diff(res.state, best)
-    print(f"{keys}/{chart}: iSAM2 vs converged batch {d:.1e} m, vs smooth() {_pos_diff(res.state, batch.state):.1e} m")
+    print(f"iSAM2 vs converged batch {d:.1e} m, vs smooth() {_pos_diff(res.state, batch.state):.1e} m")
     assert d <= 1e-6
     assert _pos_diff(res.state, batch.state) <= 1e-6 + _pos_diff(batch.state, best)
     assert np.abs(se2.wrap(res.state.X[:, 2] - best.X[:, 2])).max() <= 1e-9
@@ -77,7 +80,7 @@ def test_og_special_case_equals_og(drift):
     """Wheel + gyro only with the bias fixed: a tree with zero residual, the result is OG."""
     drive, og = drift
     opt = SmootherOptions(**OG_ONLY)
-    for kw in (dict(), dict(update_every=1), dict(keys="merged", chart="pose2"), dict(fixed_lag_s=3.0)):
+    for kw in (dict(), dict(update_every=1), dict(fixed_lag_s=3.0)):
         res = smooth_incremental(drive, opt, og=og, covariances=False, **kw)
         assert res.model.problem.layout.blocks == ["X"]
         assert np.abs(res.trajectory.poses[:, :2] - og.trajectory.poses[:, :2]).max() <= 1e-9, kw
@@ -131,29 +134,24 @@ def test_fixed_lag(drift, gaussian):
 def test_multi_key_factor_is_exact(n):
     """The >3-key JacobianFactor built through auxiliary variables is the dense quadratic."""
     rng = np.random.default_rng(n)
-    N, m = 3, 4
+    m = 4
     dims = rng.integers(1, 4, n)
-    keys = np.array([[key("abcdefg"[t], i) for t in range(n)] for i in range(N)])
-    Js = [rng.normal(size=(N, m, d)) * 10.0 ** rng.uniform(-2, 6) for d in dims]
-    b = rng.normal(size=(N, m))
-    facs = _multi_key_factors(keys, Js, b)
-    assert len(facs) == N
-    for f in facs:
-        i = [int(k) for k in keys[:, 0]].index(min(int(k) for k in f.keys()))
-        assert sorted(f.keys()) == sorted(int(k) for k in keys[i])
-        xs = [rng.normal(size=d) for d in dims]
-        vv = gtsam.VectorValues()
-        for k, x in zip(keys[i], xs):
-            vv.insert(int(k), x)
-        want = 0.5 * np.sum((sum(J[i] @ x for J, x in zip(Js, xs)) - b[i]) ** 2)
-        assert abs(f.error(vv) - want) <= 1e-12 * max(want, 1.0)
+    keys = [key("abcdefg"[t], 7) for t in range(n)]
+    Js = [rng.normal(size=(m, d)) * 10.0 ** rng.uniform(-2, 6) for d in dims]
+    b = rng.normal(size=m)
+    f = multi_key_factor(keys, Js, b)
+    assert sorted(f.keys()) == sorted(keys)
+    xs = [rng.normal(size=d) for d in dims]
+    vv = gtsam.VectorValues()
+    for k, x in zip(keys, xs):
+        vv.insert(int(k), x)
+    want = 0.5 * np.sum((sum(J @ x for J, x in zip(Js, xs)) - b) ** 2)
+    assert abs(f.error(vv) - want) <= 1e-12 * max(want, 1.0)
 
 
 def test_bad_arguments(drift):
     drive, og = drift
     with pytest.raises(ValueError, match="update_every"):
         smooth_incremental(drive, SmootherOptions(**OG_ONLY), og=og, update_every=0)
-    with pytest.raises(ValueError, match="single"):
-        smooth_incremental(drive, SmootherOptions(**OG_ONLY), og=og, keys="single", chart="pose2")
     with pytest.raises(ValueError, match="fixed_lag_s"):
         smooth_incremental(drive, SmootherOptions(**OG_ONLY), og=og, fixed_lag_s=0.0)

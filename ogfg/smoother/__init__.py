@@ -1,12 +1,18 @@
 """Factor-graph smoothing of wheel + gyro odometry (batch and incremental), slip-aware.
 
-``smooth(drive, SmootherOptions(...))`` runs OG for start values and increments, builds the graph
-(:mod:`ogfg.smoother.model`), solves it (:mod:`ogfg.smoother.problem`; incrementally with iSAM2 in :mod:`ogfg.smoother.isam`) and returns a
-:class:`~ogfg.smoother.batch.SmootherResult` with the dense wheel-frame trajectory.
+The model is a GTSAM factor graph (keys ``X/V/B/A/U(k)``: :mod:`ogfg.smoother.keys`)::
+
+    model = build(drive)                      # ogfg's factors for the drive (+ OG start values)
+    graph, values = model.graph(), model.values()       # as gtsam objects (CustomFactors)
+    result = solve(model, extra, extra_values)           # + any gtsam factors of yours, fast
+
+``smooth(drive, SmootherOptions(...))`` = ``solve(build(drive, ...))``; ``smooth_incremental`` runs
+iSAM2. Both return a :class:`~ogfg.smoother.batch.SmootherResult` with the dense wheel-frame trajectory.
 """
-from .batch import SmootherResult, dense_trajectory, observability_report, smooth
+from .batch import SmootherResult, build, dense_trajectory, observability_report, smooth, solve
 from .isam import smooth_incremental
+from .keys import A, B, U, V, X
 from .model import SmootherOptions, build_model
 
-__all__ = ["SmootherOptions", "SmootherResult", "build_model", "dense_trajectory", "observability_report", "smooth",
-           "smooth_incremental"]
+__all__ = ["SmootherOptions", "SmootherResult", "build", "build_model", "dense_trajectory", "observability_report",
+           "smooth", "smooth_incremental", "solve", "X", "V", "B", "A", "U"]

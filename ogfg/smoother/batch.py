@@ -9,6 +9,7 @@ import numpy as np
 from factors import se2
 
 from ..drive import Drive
+from .bigstack import BIG_STACK_VARIABLES, run_with_big_stack
 from ..og import BiasParams, OGResult, run_og
 from ..trajectory import Trajectory
 from .model import Model, SmootherOptions, build_model
@@ -22,14 +23,21 @@ class SmootherResult:
     info: SolveInfo
     trajectory: Trajectory             # dense wheel-frame trajectory (odometry world), like OG's
     og: OGResult
-    weights: dict = field(default_factory=dict)     # group name -> (N,) final robust/GNC weights
+    weights: dict = field(default_factory=dict)     # group name -> (N,) final robust/GNC weights ('extra': the
+                                                    # user's factors, in graph order)
     covariances: np.ndarray | None = None           # (K+1, nb, nb) marginals in layout order
     report: list = field(default_factory=list)      # observability / warnings, human readable
     timings: dict = field(default_factory=dict)
+    problem: object = None                          # the Problem solved (ogfg's groups + extra factors)
 
     @property
     def stamps(self):
         return self.model.stamps
+
+    def values(self):
+        """The estimate as a ``gtsam.Values`` (smoother keys, :mod:`ogfg.smoother.keys`, and the user's own)."""
+        from .keys import state_values
+        return state_values(self.state, self.model.problem.layout)
 
     def keyframe_trajectory(self) -> Trajectory:
         """Keyframe poses of the GT frame (odometry world)."""
@@ -181,30 +189,91 @@ def dense_trajectory(model: Model, state: State) -> Trajectory:
 
 def smooth(drive: Drive, options: SmootherOptions | None = None, og: OGResult | None = None,
            bias_params: BiasParams | None = None, covariances: bool = False) -> SmootherResult:
-    """Batch-smooth a drive: OG for the start values and increments, then GN/IRLS or GNC."""
+    """Batch-smooth a drive: :func:`build` then :func:`solve` (OG for the start values and increments,
+    then GN/IRLS or GNC)."""
     t0 = time.perf_counter()
-    timings = {}
+    model = build(drive, options, og, bias_params)
+    res = solve(model, covariances=covariances)
+    res.timings.update(model.timings)
+    res.timings["total_s"] = time.perf_counter() - t0
+    return res
+
+
+def build(drive: Drive, options: SmootherOptions | None = None, og: OGResult | None = None,
+          bias_params: BiasParams | None = None) -> Model:
+    """The drive's factor graph: OG (start values and increments) and every factor group of
+    :func:`~ogfg.smoother.model.build_model`. ``model.graph()`` / ``model.values()`` give it as a
+    ``gtsam.NonlinearFactorGraph`` of CustomFactors and its ``gtsam.Values`` (keys:
+    :mod:`ogfg.smoother.keys`); :func:`solve` optimises it, with any extra gtsam factors."""
+    t0 = time.perf_counter()
     og = og or run_og(drive, bias_params)
-    timings["og_s"] = time.perf_counter() - t0
-    t = time.perf_counter()
+    t1 = time.perf_counter()
     model = build_model(drive, og.steps, options)
-    timings["build_s"] = time.perf_counter() - t
+    model.og = og
+    model.timings = {"og_s": t1 - t0, "build_s": time.perf_counter() - t1}
+    return model
+
+
+def solve(model: Model, extra=None, extra_values=None, covariances: bool = False, general: bool = False,
+          ordering: str = "colamd") -> SmootherResult:
+    """Optimise ``model`` plus ``extra`` (a ``gtsam.NonlinearFactorGraph`` of any factors on the smoother's
+    keys ``X/V/B/A/U(k)`` and on the user's own keys, whose initial values come in ``extra_values``; a
+    ``Values`` may also hold smoother keys: those start the optimisation there).
+
+    ogfg's factors are linearised vectorised in numpy and the extra ones by gtsam
+    (``graph.linearize``); each Gauss-Newton step eliminates the combined system with GTSAM's sparse
+    machinery (``ordering``: 'colamd' or 'metis'; multifrontal QR), or, for a pure chain (no extra
+    factors, ``general=False``), with a banded LAPACK Cholesky (the same step, tested equal). Robust
+    kernels act on every factor (gtsam's own for extra factors with a ``noiseModel.Robust``); GNC
+    (``options.robust='gnc'``) re-weights ogfg's robust groups and every robust extra factor.
+    Returns a :class:`SmootherResult` (``result.values()``: the estimate as a gtsam.Values)."""
+    from .extra import ExtraFactors, split_values
+    from .keys import state_from_values
+    from .problem import Problem
     t = time.perf_counter()
-    prob = model.problem
-    if any(g.gnc for g in prob.groups):
-        state, info = prob.solve_gnc(model.init)
+    timings = {}
+    L = model.problem.layout
+    init = model.init
+    if extra_values is not None:
+        init = state_from_values(_merge(model, extra_values), L, init)
+    ex = ExtraFactors(extra, L, split_values(extra_values, L)) if extra is not None and extra.size() else None
+    prob = Problem(L, model.problem.groups, ex, general=general, ordering=ordering)
+    run = prob.solve_gnc if (any(g.gnc for g in prob.groups) or (ex is not None and ex.robust.any()
+                                                                 and model.options.robust == "gnc")) else prob.solve
+    if prob.general and L.n_kf > BIG_STACK_VARIABLES:     # gtsam's elimination recurses per variable
+        state, info = run_with_big_stack(run, init)
     else:
-        state, info = prob.solve(model.init)
+        state, info = run(init)
     timings["solve_s"] = time.perf_counter() - t
-    weights, cov, traj = result_outputs(model, state, covariances, timings)
-    timings["total_s"] = time.perf_counter() - t0
-    return SmootherResult(model, state, info, traj, og, weights, cov, observability_report(model), timings)
+    weights, cov, traj = result_outputs(model, state, covariances, timings, prob)
+    if ex is not None:
+        weights["extra"] = ex.weights(state)
+    report = observability_report(model)
+    if ex is not None:
+        report.append(f"extra factors: {len(ex)} (keys on {len(ex.own)} smoother variables and "
+                      f"{len(ex.user_dims)} of the user's own), GTSAM elimination ({ordering}, QR)")
+    if info.line_search_failed:
+        report.append("WARNING: Gauss-Newton stopped on a step no line search made descend: not converged")
+    return SmootherResult(model, state, info, traj, model.og, weights, cov, report, timings, prob)
 
 
-def result_outputs(model: Model, state: State, covariances: bool, timings: dict):
+def _merge(model: Model, extra_values):
+    """The model's initial values with ``extra_values`` on top (smoother keys given there win)."""
+    import gtsam
+
+    from .keys import state_values
+    v = state_values(model.init, model.problem.layout)
+    for k in extra_values.keys():
+        if v.exists(k):
+            v.erase(k)
+    v.insert(extra_values)
+    return v
+
+
+def result_outputs(model: Model, state: State, covariances: bool, timings: dict, prob=None):
     """What every smoother returns besides the state: robust/GNC weights at the solution, the
     optional marginal covariances and the dense trajectory (timings are added to ``timings``)."""
-    prob = model.problem
+    prob = prob or model.problem
     norms = prob.residual_norms(state)
     weights = {g.name: (g.weights.copy() if g.gnc and g.weights is not None else g.robust_weights(norms[g.name]))
                for g in prob.groups if g.gnc or g.robust is not None}

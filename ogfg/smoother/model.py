@@ -91,6 +91,26 @@ class Model:
     redundancy: list = field(default_factory=list)
     still: np.ndarray | None = None  # (K,) interval at standstill
     notes: list = field(default_factory=list)   # decisions taken while building (report lines)
+    og: object = None                # the OGResult the model was built from (ogfg.smoother.build)
+    timings: dict = field(default_factory=dict)
+
+    def graph(self):
+        """ogfg's factors as a ``gtsam.NonlinearFactorGraph`` of CustomFactors (one per instance, the
+        same numpy math as the fast path; :mod:`ogfg.smoother.gtsam_factors`), for gtsam's own
+        optimizers on small drives or to combine with other gtsam code."""
+        import gtsam
+
+        from .gtsam_factors import custom_factors
+        g = gtsam.NonlinearFactorGraph()
+        for grp in self.problem.groups:
+            for f in custom_factors(grp, self.problem.layout, self.init):
+                g.add(f)
+        return g
+
+    def values(self):
+        """The initial values (OG) as a ``gtsam.Values`` on the smoother's keys."""
+        from .keys import state_values
+        return state_values(self.init, self.problem.layout)
 
     @property
     def T_gw(self) -> np.ndarray:

@@ -47,13 +47,16 @@ class State:
     B: np.ndarray
     A: np.ndarray
     U: np.ndarray
+    extra: object = None          # gtsam.Values of a user's own variables (extra factors), or None
 
     @classmethod
     def zeros(cls, n):
         return cls(np.zeros((n, 3)), np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2)), np.zeros((n, 2)))
 
     def copy(self) -> "State":
-        return State(self.X.copy(), self.V.copy(), self.B.copy(), self.A.copy(), self.U.copy())
+        import gtsam
+        return State(self.X.copy(), self.V.copy(), self.B.copy(), self.A.copy(), self.U.copy(),
+                     None if self.extra is None else gtsam.Values(self.extra))
 
     def __len__(self):
         return len(self.X)
@@ -176,19 +179,189 @@ class SolveInfo:
     time_s: float = 0.0
     converged: bool = False
     halvings: int = 0
+    line_search_failed: bool = False      # a Gauss-Newton step no halving made descend (not converged)
+
+
+def _scaled(delta, alpha: float):
+    """``alpha`` times a step (a vector, or (vector, VectorValues))."""
+    if alpha == 1.0:
+        return delta
+    if isinstance(delta, tuple):
+        vec, user = delta
+        return alpha * vec, {k: alpha * v for k, v in user.items()}
+    return alpha * delta
+
+
+def _add_jacobian(gfg, keys: list, blocks: list, b):
+    """``||sum_t A_t x_t - b||^2`` into a GaussianFactorGraph (gtsam's Python JacobianFactor takes <= 3
+    keys: more are split exactly through auxiliary variables, :func:`multi_key_factor`)."""
+    import gtsam
+    unit = gtsam.noiseModel.Unit.Create(len(b))
+    n = len(keys)
+    if n == 1:
+        gfg.add(keys[0], blocks[0], b, unit)
+    elif n == 2:
+        gfg.add(keys[0], blocks[0], keys[1], blocks[1], b, unit)
+    elif n == 3:
+        gfg.add(keys[0], blocks[0], keys[1], blocks[1], keys[2], blocks[2], b, unit)
+    else:
+        gfg.push_back(multi_key_factor(keys, blocks, b))
+
+
+def multi_key_factor(keys: list, blocks: list, b):
+    """One JacobianFactor ``||sum_t A_t x_t - b||^2`` on n > 3 keys, from n - 2 three-key pieces through
+    n - 3 free auxiliary variables z (unit noise, scaled by sqrt(n - 2)): r_0 = A_0 x_0 + A_1 x_1 - b +
+    z_1, r_t = A_{t+1} x_{t+1} - z_t + z_{t+1}, r_last = A_{n-2} x_{n-2} + A_{n-1} x_{n-1} - z_{n-3}.
+    Minimising over z spreads the residual evenly, so the pieces sum to exactly the full factor; a QR
+    elimination of the z leaves it."""
+    import gtsam
+    n, m = len(keys), len(b)
+    s = np.sqrt(n - 2)
+    unit = gtsam.noiseModel.Unit.Create(m)
+    sI, Zm = s * np.eye(m), np.zeros(m)
+    A = [s * np.asarray(x, float) for x in blocks]
+    z = [gtsam.Symbol("\x7f", t).key() for t in range(n - 3)]
+    g = gtsam.GaussianFactorGraph()
+    g.add(keys[0], A[0], keys[1], A[1], z[0], sI, s * np.asarray(b, float), unit)
+    for t in range(n - 4):
+        g.add(z[t], -sI, keys[2 + t], A[2 + t], z[t + 1], sI, Zm, unit)
+    g.add(z[-1], -sI, keys[n - 2], A[n - 2], keys[n - 1], A[n - 1], Zm, unit)
+    order = gtsam.Ordering()
+    for k in z:
+        order.push_back(k)
+    _, rem = g.eliminatePartialSequential(order, gtsam.EliminateQR)
+    return rem.at(0)
 
 
 class Problem:
-    def __init__(self, layout: Layout, groups: list[FactorGroup]):
+    """ogfg's factor groups on a keyframe chain, plus optional :class:`~ogfg.smoother.extra.ExtraFactors`
+    (any gtsam factors of a user). Gauss-Newton steps: the banded LAPACK solve when the graph is a pure
+    chain (:meth:`normal_equations`), else GTSAM's sparse elimination of the whole linear system
+    (:meth:`general_step`: COLAMD or METIS ordering, multifrontal QR); ``general=True`` forces the
+    latter (tested equal to the banded one)."""
+
+    def __init__(self, layout: Layout, groups: list[FactorGroup], extra=None, general: bool = False,
+                 ordering: str = "colamd"):
         self.layout = layout
         self.groups = [g for g in groups if len(g)]
+        self.extra = extra if extra is not None and len(extra) else None
+        self.general = bool(general) or self.extra is not None
+        if ordering not in ("colamd", "metis"):
+            raise ValueError(f"ordering must be 'colamd' or 'metis', got {ordering!r}")
+        self.ordering = ordering
 
     # -- evaluation ---------------------------------------------------------------------------
     def residual_norms(self, state: State) -> dict:
         return {g.name: np.linalg.norm(g.whitened(state, False)[0], axis=1) for g in self.groups}
 
     def cost(self, state: State) -> float:
-        return sum(g.cost(e) for g, e in zip(self.groups, self.residual_norms(state).values()))
+        own = sum(g.cost(e) for g, e in zip(self.groups, self.residual_norms(state).values()))
+        return own + (self.extra.cost(state) if self.extra is not None else 0.0)
+
+    def retract(self, state: State, delta) -> State:
+        """``state`` moved by a step: ``delta`` is the stacked keyframe vector, or (vector, {key: step})
+        when the step also moves a user's own variables."""
+        if isinstance(delta, tuple):
+            vec, user = delta
+            s = self.layout.retract(state, vec)
+            if self.extra is not None:
+                self.extra.retract(s, user)
+            return s
+        return self.layout.retract(state, delta)
+
+    # -- the general linear system (GTSAM) ------------------------------------------------------
+    def pair_blocks(self, state: State, robust: bool = True):
+        """Every own factor's whitened, robust-weighted rows gathered per keyframe pair (k, k+1):
+        ``P (K, R, 2 nb)`` (columns: keyframe k's stacked variable, then k+1's) and ``b (K, R)``, K =
+        n_kf - 1 pairs (an instance on the last keyframe alone goes to the last pair's right half;
+        unused rows are 0), plus ``singles``: groups on < 5 % of the pairs (priors), as
+        (pair (n,), rows (n, d, 2 nb), b (n, d)) of their own."""
+        L = self.layout
+        K, nb = L.n_kf - 1, L.nb
+        parts = []
+        for grp in self.groups:
+            r, H = grp.evaluate(state, True)
+            keys = [k for k in H if k[0] in L.offset]
+            if not keys:
+                continue
+            wd = _diagonal(grp)
+            if wd is not None:
+                rw = r * wd
+                Hw = {k: H[k] * wd[:, :, None] for k in keys}
+            else:
+                rw = (grp.sqrt_info @ r[:, :, None])[:, :, 0]
+                Hw = {k: grp.sqrt_info @ H[k] for k in keys}
+            sw = np.sqrt(grp.robust_weights(np.linalg.norm(rw, axis=1), robust))
+            parts.append((grp, keys, Hw, rw * sw[:, None], sw))
+        dense = [p for p in parts if len(p[0]) >= 0.05 * K]
+        R = sum(g.dim for g, *_ in dense)
+        P = np.zeros((K, R, 2 * nb))
+        bb = np.zeros((K, R))
+        singles = []
+        row = 0
+        for grp, keys, Hw, rw, sw in parts:
+            last = grp.kf >= K                          # on keyframe K alone: the last pair's right half
+            pair = np.where(last, K - 1, grp.kf)
+            is_dense = len(grp) >= 0.05 * K
+            if is_dense:
+                tgt, rows = P, slice(row, row + grp.dim)
+            else:
+                tgt, rows = np.zeros((len(grp), grp.dim, 2 * nb)), slice(None)
+            idx = pair if is_dense else np.arange(len(grp))
+            for blk, off in keys:
+                h = Hw[(blk, off)] * sw[:, None, None]
+                c = off * nb + L.offset[blk]
+                d = BLOCK_DIMS[blk]
+                if last.any():                          # rare: shift the last-keyframe instance right
+                    cc = np.where(last, nb + L.offset[blk], c)
+                    for i in np.flatnonzero(last):
+                        tgt[idx[i], rows, cc[i]:cc[i] + d] += h[i]
+                    keep = ~last
+                    tgt[idx[keep], rows, c:c + d] += h[keep]
+                else:
+                    tgt[idx, rows, c:c + d] += h
+            if is_dense:
+                bb[pair, rows] = -rw
+                row += grp.dim
+            else:
+                singles.append((pair, tgt, -rw))
+        return P, bb, singles
+
+    def general_step(self, state: State, robust: bool = True):
+        """One Gauss-Newton step by GTSAM: each keyframe's stacked variable is one gtsam key
+        (``stack_key(k)``); own rows are one JacobianFactor per keyframe pair (:meth:`pair_blocks`), the
+        extra factors come from gtsam's own linearisation with their smoother keys mapped to their
+        columns; eliminated with COLAMD / METIS ordering and multifrontal QR. (Larger variables of
+        several keyframes were measured slower: QR flops grow with the clique width.) Returns (delta
+        vector, {user key: its step})."""
+        import gtsam
+
+        from .keys import stack_key
+        L = self.layout
+        nb = L.nb
+        P, bb, singles = self.pair_blocks(state, robust)
+        K, R = bb.shape
+        keys = (stack_key(0) + np.arange(L.n_kf)).tolist()   # Symbol(c, k) = c << 56 | k
+        gfg = gtsam.GaussianFactorGraph()
+        unit = gtsam.noiseModel.Unit.Create(R)
+        Pl, Pr = np.ascontiguousarray(P[:, :, :nb]), np.ascontiguousarray(P[:, :, nb:])
+        for k in range(K):
+            gfg.add(keys[k], Pl[k], keys[k + 1], Pr[k], bb[k], unit)
+        for pair, rows, b in singles:
+            u = gtsam.noiseModel.Unit.Create(b.shape[1])
+            for i, p in enumerate(pair.tolist()):
+                gfg.add(keys[p], rows[i, :, :nb], keys[p + 1], rows[i, :, nb:], b[i], u)
+        if self.extra is not None:
+            for ks, blocks, b in self.extra.linear_factors(state, lambda k: (keys[k], 0, nb)):
+                _add_jacobian(gfg, ks, blocks, b)          # gtsam's b is already -r_w
+        order = (gtsam.Ordering.MetisGaussianFactorGraph(gfg) if self.ordering == "metis"
+                 else gtsam.Ordering.ColamdGaussianFactorGraph(gfg))
+        # QR: gtsam's Cholesky rejects the root clique of a long odometry chain as indeterminate (its rcond
+        # check; notes P6), measured on every 1000 s drive here, so it would only cost a failed attempt
+        vv = gfg.eliminateMultifrontal(order, gtsam.EliminateQR).optimize()
+        delta = np.concatenate([vv.at(k) for k in keys])
+        user = {k: vv.at(k) for k in self.extra.user_dims} if self.extra is not None else {}
+        return delta, user
 
     def _structure(self, grp: FactorGroup, keys):
         """Per-group constant scatter pattern: local column offsets relative to ``kf * nb``, and for
@@ -260,8 +433,11 @@ class Problem:
                 g[gcells] += gl[:, gsel]
         return ab, g
 
-    def step(self, state: State, robust: bool = True) -> np.ndarray:
-        """Gauss–Newton step (banded Cholesky via LAPACK dpbsv)."""
+    def step(self, state: State, robust: bool = True):
+        """Gauss–Newton step: banded Cholesky (LAPACK dpbsv) on a pure chain, else :meth:`general_step`
+        (then (vector, {user key: step}))."""
+        if self.general:
+            return self.general_step(state, robust)
         ab, g = self.normal_equations(state, robust)
         for jitter in (0.0, 1e-10, 1e-7):
             a = ab.copy() if jitter else ab
@@ -276,33 +452,39 @@ class Problem:
     # -- solvers ------------------------------------------------------------------------------
     def solve(self, state: State, max_iters: int = 30, step_tol: float = 1e-9, cost_tol: float = 1e-14,
               robust: bool = True, info: SolveInfo | None = None) -> tuple[State, SolveInfo]:
-        """Gauss–Newton (IRLS when robust kernels are present) with step halving. Stops when the
-        largest update is below ``step_tol`` or the cost drops by less than ``cost_tol`` (relative)."""
+        """Gauss–Newton (IRLS when robust kernels are present) with step halving. Converged when the
+        largest update is below ``step_tol`` or the cost drops by less than ``cost_tol`` (relative);
+        a step that no halving makes descend ends the loop **not** converged (``line_search_failed``)."""
         info = info or SolveInfo()
         t0 = time.perf_counter()
         cost = self.cost(state)
         info.costs.append(cost)
+        info.converged = False
         for _ in range(max_iters):
             delta = self.step(state, robust)
-            if not np.all(np.isfinite(delta)):
+            vec = delta[0] if isinstance(delta, tuple) else delta
+            if not np.all(np.isfinite(vec)):
                 raise FloatingPointError("smoother: non-finite Gauss-Newton step")
+            info.iterations += 1
+            if np.abs(vec).max(initial=0.0) < step_tol and not isinstance(delta, tuple):
+                info.converged = True                  # at the optimum to the step tolerance
+                break
             alpha, accepted = 1.0, False
             for _h in range(8):
-                cand = self.layout.retract(state, alpha * delta)
+                cand = self.retract(state, _scaled(delta, alpha))
                 c = self.cost(cand)
                 if c <= cost * (1 + 1e-12) + 1e-15:
                     accepted = True
                     break
                 alpha *= 0.5
                 info.halvings += 1
-            info.iterations += 1
             if not accepted:
-                info.converged = True   # no descent along the GN direction: at a (local) minimum
+                info.line_search_failed = True
                 break
             small_gain = cost - c <= cost_tol * cost
             state, cost = cand, c
             info.costs.append(cost)
-            if np.abs(alpha * delta).max() < step_tol or small_gain:
+            if np.abs(alpha * vec).max(initial=0.0) < step_tol or small_gain:
                 info.converged = True
                 break
         info.time_s += time.perf_counter() - t0
@@ -310,32 +492,48 @@ class Problem:
 
     def solve_gnc(self, state: State, factor: float = 2.0, inner_iters: int = 1,
                   max_outer: int = 60) -> tuple[State, SolveInfo]:
-        """GNC with the Geman–McClure surrogate on the groups with ``gnc=True``.
+        """GNC with the Geman–McClure surrogate on the groups with ``gnc=True`` and on the extra factors
+        with a robust noise model.
 
-        c^2 is each group's chi2 gate; mu starts at 2 max(e^2) / c^2 and shrinks by ``factor`` to 1
+        c^2 is each factor's chi2 gate; mu starts at 2 max(e^2) / c^2 and shrinks by ``factor`` to 1
         (2: same accuracy as the customary 1.4 on the simulated drift drives, 2/3 of the iterations).
-        Weights w = (mu c^2 / (e^2 + mu c^2))^2; the final weights are returned in the groups."""
+        Weights w = (mu c^2 / (e^2 + mu c^2))^2; the final weights are returned in the groups (and in
+        ``extra.gnc_weights``)."""
         info = SolveInfo()
         t0 = time.perf_counter()
         gnc = [g for g in self.groups if g.gnc]
+        ex = self.extra if self.extra is not None and self.extra.robust.any() else None
         for g in gnc:
             g.weights = np.ones(len(g))
+        if ex is not None:
+            ex.gnc_weights = np.ones(len(ex))
         state, info = self.solve(state, max_iters=2, info=info)
-        norms = self.residual_norms(state)
-        mu = max(max((2 * float(np.max(norms[g.name] ** 2)) / g.chi2 for g in gnc), default=1.0), 1.0)
+
+        def norms():
+            n = self.residual_norms(state)
+            return n, (ex.whitened_norms(state) if ex is not None else None)
+        nrm, enrm = norms()
+        e2max = [2 * float(np.max(nrm[g.name] ** 2)) / g.chi2 for g in gnc]
+        if ex is not None:
+            e2max.append(float(np.max(2 * enrm[ex.robust] ** 2 / ex.chi2[ex.robust])))
+        mu = max(max(e2max, default=1.0), 1.0)
         while True:
             for g in gnc:
-                e2 = norms[g.name] ** 2
+                e2 = nrm[g.name] ** 2
                 g.weights = (mu * g.chi2 / (e2 + mu * g.chi2)) ** 2
+            if ex is not None:
+                ex.gnc_weights = (mu * ex.chi2 / (enrm ** 2 + mu * ex.chi2)) ** 2
             state, info = self.solve(state, max_iters=inner_iters if mu > 1 else 20, info=info)
             info.gnc_steps += 1
-            norms = self.residual_norms(state)
+            nrm, enrm = norms()
             if mu <= 1.0 or info.gnc_steps >= max_outer:
                 break
             mu = max(1.0, mu / factor)
         for g in gnc:  # weights at the solution
-            e2 = norms[g.name] ** 2
+            e2 = nrm[g.name] ** 2
             g.weights = (g.chi2 / (e2 + g.chi2)) ** 2
+        if ex is not None:
+            ex.gnc_weights = (ex.chi2 / (enrm ** 2 + ex.chi2)) ** 2
         info.time_s = time.perf_counter() - t0
         return state, info
 

@@ -23,8 +23,8 @@ keyframes per ``ISAM2.update``:
   is replaced, ``update(new, Values(), removeFactorIndices)``. Online, every ``refresh_every``
   keyframes over the last ``refresh_window`` keyframes; at the end of the drive over the whole drive,
   pass after pass, until no instance is stale: neither its value (``final_tol`` sigma) nor its slope
-  (its headings turned by < ``final_theta_tol`` rad since its linearisation: a stale Jacobian moves
-  the fixed point even when the value still fits) -- only the stale ones are relinearised (no batch
+  (its headings turned, or its sqrt robust weight changed relatively, by more than ``final_theta_tol``
+  since its linearisation: a stale Jacobian moves the fixed point even when the value still fits) -- only the stale ones are relinearised (no batch
   Gauss-Newton in disguise), and iSAM2's own incremental elimination does the rest. The fixed point is
   the batch optimum (``tests/test_isam.py``: <= 1e-6 m).
 
@@ -84,6 +84,7 @@ class KeyMap:
         self.blocks, self.offs, self.dim = ["X"] + vec, offs[:-1], offs[-1]
         self.where = {b: o for b, o in zip(self.blocks, self.offs)}
         self.base = ord("x") << _INDEX_BITS
+        self.n_kf = layout.n_kf
 
     def get(self, state: State, kf) -> np.ndarray:
         """(n, dim) values at keyframes ``kf``."""
@@ -135,11 +136,14 @@ class _Group:
         self.ready_sorted = self.ready[self.order]
         self.refreshable = bool(hk) and (any(b == "X" for b, _ in hk) or grp.robust is not None)
         n = len(grp)
-        self.fidx = np.full(n, -1, np.int64)
+        # the keyframe pair (k, k+1) it is stacked into: the one that ends on its last keyframe, so that it
+        # enters iSAM2 with that keyframe (an instance on keyframe 0 alone: pair 0)
+        self.pair = np.clip(grp.kf + self.span - 1, 0, keymap.n_kf - 2)
         if self.refreshable:                                         # linear model per instance
             self.J = np.zeros((n, grp.dim, self.ncols))
             self.b = np.zeros((n, grp.dim))
             self.lin = np.zeros((n, self.ncols))                     # linearisation points
+            self.sw = np.ones(n)                                     # sqrt robust weights there
         elif hk:                                                     # linear: one linearisation at ``state``
             self.J, self.b = self.linearise(np.arange(n), state)
 
@@ -177,7 +181,19 @@ class _Group:
             sw = np.sqrt(sub.robust_weights(np.linalg.norm(rw, axis=1)))
             J *= sw[:, None, None]
             rw = rw * sw[:, None]
+            if self.refreshable:
+                self.sw[sel] = sw
         return J, -rw
+
+    def reweighted(self, sel, state: State) -> np.ndarray:
+        """(n,) relative change of the sqrt robust weight since linearisation: the slope of a robust
+        factor (sqrt(w) J) goes stale with it even where its weighted residual saturates."""
+        if len(sel) == 0 or self.g.robust is None:
+            return np.zeros(len(sel))
+        sub = self.g.subset(sel)
+        rw = np.einsum("nij,nj->ni", sub.sqrt_info, sub.evaluate(state, False))
+        sw = np.sqrt(sub.robust_weights(np.linalg.norm(rw, axis=1)))
+        return np.abs(sw - self.sw[sel]) / np.maximum(self.sw[sel], 1e-12)
 
     def turned(self, sel, state: State) -> np.ndarray:
         """(n,) largest |theta - theta_lin| of the instances' keyframes [rad]: in this chart a factor's
@@ -210,53 +226,63 @@ def _unit(m):
     return _UNIT[m]
 
 
-def _gaussian_graph(entries, keymap: KeyMap):
-    """[(group, instances, J, b)] -> (GaussianFactorGraph, owners [(group, instances in graph
-    order)], keyframes touched). One JacobianFactor per instance, on its one or two keyframe keys."""
+def _pair_rows(gs, sel, J, b, keymap: KeyMap):
+    """The instances' rows on their pair's two keyframe vectors: (pair (n,), JJ (n, m, 2D), b)."""
+    D = keymap.dim
+    n, m, _ = J.shape
+    pair = gs.pair[sel]
+    JJ = np.zeros((n, m, 2 * D))
+    shift = gs.g.kf[sel] - pair                      # 1 for an instance on its pair's second keyframe alone
+    for i, off in enumerate(gs.offsets):
+        for sh in np.unique(shift):
+            rows = shift == sh
+            c = (off + sh) * D
+            JJ[rows, :, c:c + D] = J[rows, :, i * D:(i + 1) * D]
+    return pair, JJ, b
+
+
+def _stack_by_pair(parts, keymap: KeyMap):
+    """[(pair (n,), JJ (n, m, 2D), b (n, m))] -> (GaussianFactorGraph with one JacobianFactor per pair on
+    (Z_k, Z_k+1), the pairs in graph order, keyframes touched)."""
+    D = keymap.dim
+    P = np.concatenate([np.repeat(p, JJ.shape[1]) for p, JJ, _ in parts])
+    J = np.concatenate([JJ.reshape(-1, 2 * D) for _, JJ, _ in parts])
+    b = np.concatenate([bb.reshape(-1) for *_, bb in parts])
+    order = np.argsort(P, kind="stable")
+    P, J, b = P[order], J[order], b[order]
+    up, starts = np.unique(P, return_index=True)
+    ends = np.append(starts[1:], len(P))
+    base = keymap.base
     gfg = gtsam.GaussianFactorGraph()
-    owners, kfs = [], []
-    D, base = keymap.dim, keymap.base
-    for gs, sel, J, b in entries:
-        kf = gs.g.kf[sel]
-        kfs.append(kf)
-        if gs.span:
-            kfs.append(kf + gs.span)
-        unit = _unit(b.shape[1])
-        k0 = (kf + gs.offsets[0]).tolist()
-        if len(gs.offsets) == 1:
-            for i in range(len(sel)):
-                gfg.add(base | k0[i], J[i], b[i], unit)
-        else:
-            k1 = (kf + gs.offsets[1]).tolist()
-            J0, J1 = J[:, :, :D], J[:, :, D:]
-            for i in range(len(sel)):
-                gfg.add(base | k0[i], J0[i], base | k1[i], J1[i], b[i], unit)
-        owners.append((gs, sel))
-    kf_all = np.unique(np.concatenate(kfs)) if kfs else np.zeros(0, np.int64)
-    return gfg, owners, kf_all
+    for k, a, e in zip(up.tolist(), starts.tolist(), ends.tolist()):
+        gfg.add(base | k, J[a:e, :D], base | (k + 1), J[a:e, D:], b[a:e], _unit(e - a))
+    return gfg, up, np.unique(np.concatenate([up, up + 1]))
 
 
-def _build(items, state: State, keymap: KeyMap, init: State):
-    """Linearise ``items`` [(group, instances)] -> (NonlinearFactorGraph of LinearContainerFactors,
-    owners [(group, instances in graph order)]). Refreshable groups are linearised at ``state`` (and
-    their linear models stored for the staleness checks); the linear ones come precomputed at
-    ``init`` (their LinearContainerFactor is the same function whatever the linearisation point)."""
-    at_state, at_init = [], []
-    for gs, sel in items:
-        if len(sel) == 0:
-            continue
-        if gs.refreshable:
+def _build(pairs, linear_items, groups, state: State, keymap: KeyMap, init: State):
+    """-> (NonlinearFactorGraph of LinearContainerFactors, the pairs of its first factors in order).
+    Every refreshable instance of the keyframe ``pairs`` is linearised at ``state`` (and its linear
+    model stored for the staleness checks) and stacked into one factor per pair; the linear
+    ``linear_items`` [(group, instances)] come precomputed at ``init`` (their LinearContainerFactor
+    is the same function whatever the linearisation point) and are never removed."""
+    nl = gtsam.NonlinearFactorGraph()
+    owners = np.zeros(0, np.int64)
+    if len(pairs):
+        parts = []
+        for gs in groups:
+            if not gs.refreshable:
+                continue
+            sel = np.flatnonzero(np.isin(gs.pair, pairs))
+            if len(sel) == 0:
+                continue
             J, b = gs.linearise(sel, state)
             gs.J[sel], gs.b[sel] = J, b
             gs.lin[sel] = gs.point(sel, state)
-            at_state.append((gs, sel, J, b))
-        else:
-            at_init.append((gs, sel, gs.J[sel], gs.b[sel]))
-    nl = gtsam.NonlinearFactorGraph()
-    owners = []
-    if at_state:
-        gfg, owners, kfs = _gaussian_graph(at_state, keymap)
-        nl.push_back(gtsam.LinearContainerFactor.ConvertLinearGraph(gfg, keymap.values(state, kfs)))
+            parts.append(_pair_rows(gs, sel, J, b, keymap))
+        if parts:
+            gfg, owners, kfs = _stack_by_pair(parts, keymap)
+            nl.push_back(gtsam.LinearContainerFactor.ConvertLinearGraph(gfg, keymap.values(state, kfs)))
+    at_init = [(gs, sel, gs.J[sel], gs.b[sel]) for gs, sel in linear_items if len(sel)]
     if at_init:
         gfg, kfs = _stacked_graph(at_init, keymap)
         nl.push_back(gtsam.LinearContainerFactor.ConvertLinearGraph(gfg, keymap.values(init, kfs)))
@@ -265,7 +291,7 @@ def _build(items, state: State, keymap: KeyMap, init: State):
 
 def _stacked_graph(entries, keymap: KeyMap):
     """Linear instances stacked into one JacobianFactor per keyframe (on Z_k, Z_k+1, or Z_k alone):
-    fewer, larger factors make iSAM2's re-eliminations cheaper. They are never removed (fidx = -2)."""
+    fewer, larger factors make iSAM2's re-eliminations cheaper. They are never removed."""
     D = keymap.dim
     rows_J, rows_b, rows_k = [], [], []
     for gs, sel, J, b in entries:
@@ -276,7 +302,6 @@ def _stacked_graph(entries, keymap: KeyMap):
         rows_J.append(JJ.reshape(n * m, 2 * D))
         rows_b.append(b.reshape(n * m))
         rows_k.append(np.repeat(gs.g.kf[sel], m))
-        gs.fidx[sel] = -2
     J, b, k = np.concatenate(rows_J), np.concatenate(rows_b), np.concatenate(rows_k)
     order = np.argsort(k, kind="stable")
     J, b, k = J[order], b[order], k[order]
@@ -330,9 +355,9 @@ class IncrementalInfo(SolveInfo):
     updates: int = 0
     update_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))      # wall time per update
     update_keyframes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # keyframes after it
-    factors_added: int = 0
-    factors_refreshed: int = 0                                   # online relinearisations
-    final_refreshed: list = field(default_factory=list)          # relinearisations per final pass
+    factors_added: int = 0                                       # pair factors + stacked linear factors
+    factors_refreshed: int = 0                                   # online pair relinearisations
+    final_refreshed: list = field(default_factory=list)          # pairs relinearised per final pass
     final_change_m: list = field(default_factory=list)           # max position change per pass [m]
     online_state: State | None = None                            # estimate after the last online update
     robust: str = ""                                             # kernel used ('gnc' -> 'cauchy')
@@ -352,25 +377,23 @@ def default_isam_params(wildfire: float = 1e-2) -> gtsam.ISAM2Params:
 
 # ----------------------------------------------------------------------------- the smoother
 
-def _stale(groups, est, lo: int, hi: int, tol: float, theta_tol: float = np.inf):
-    """[(group, instances)] of refreshable instances inside keyframes [lo, hi) whose linear model is
-    off by more than ``tol`` sigma at ``est`` (value) or whose headings turned by more than
-    ``theta_tol`` rad since their linearisation (slope), and their factor indices."""
-    items, remove = [], []
+def _stale(groups, pair_fidx, est, lo: int, hi: int, tol: float, theta_tol: float = np.inf) -> np.ndarray:
+    """Pairs in [lo, hi) with a factor in iSAM2 holding a refreshable instance whose linear model is off
+    by more than ``tol`` sigma at ``est`` (value) or whose slope is stale: its headings turned by more
+    than ``theta_tol`` rad, or its sqrt robust weight changed by more than that fraction, since its
+    linearisation."""
+    out = []
     for gs in groups:
         if not gs.refreshable:
             continue
-        a, b = np.searchsorted(gs.g.kf, [lo, hi - gs.span])
+        a, b = np.searchsorted(gs.pair, [lo, hi])
         cand = np.arange(a, b)
-        cand = cand[gs.fidx[cand] >= 0]
+        cand = cand[pair_fidx[gs.pair[cand]] >= 0]
         stale = gs.model_error(cand, est) > tol
         if np.isfinite(theta_tol):
-            stale |= gs.turned(cand, est) > theta_tol
-        sel = cand[stale]
-        if len(sel):
-            remove.extend(gs.fidx[sel].tolist())
-            items.append((gs, sel))
-    return items, remove
+            stale |= (gs.turned(cand, est) > theta_tol) | (gs.reweighted(cand, est) > theta_tol)
+        out.append(gs.pair[cand[stale]])
+    return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
 
 
 def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, refresh_window: int,
@@ -398,8 +421,13 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
     info = IncrementalInfo(robust=robust, fixed_lag_s=fixed_lag_s)
     base = keymap.base
 
-    def run_update(items, new_kf, remove):
-        nl, owners = _build(items, est, keymap, model.init)
+    pair_fidx = np.full(max(n_kf - 1, 0), -1, np.int64)      # iSAM2 factor of each keyframe pair
+    linear = [gs for gs in groups if not gs.refreshable]
+
+    def run_update(pairs, linear_items, new_kf):
+        pairs = np.asarray(pairs, np.int64)
+        remove = pair_fidx[pairs][pair_fidx[pairs] >= 0].tolist()
+        nl, owners = _build(pairs, linear_items, groups, est, keymap, model.init)
         theta = keymap.values(est, new_kf) if len(new_kf) else gtsam.Values()
         if fixed_lag_s is None:
             res = smoother.update(nl, theta, remove)
@@ -408,10 +436,8 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
             smoother.update(nl, theta, stamps, remove)
             res = smoother.getISAM2Result()
         new_idx = np.asarray(res.getNewFactorsIndices(), np.int64)
-        o = 0
-        for gs, sel in owners:
-            gs.fidx[sel] = new_idx[o:o + len(sel)]
-            o += len(sel)
+        pair_fidx[owners] = new_idx[:len(owners)]
+        return len(remove)
 
     # -- online: keyframes in batches of update_every ---------------------------------------------------
     lagged = model.init.copy() if fixed_lag_s is not None else None
@@ -433,15 +459,14 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
                     keymap.fetch(smoother, lagged, n_gone, gone)
                     n_gone = gone
             _predict(model, est, n_in - 1, n_new - 1)
-        items = [(gs, gs.ready_between(n_in, n_new)) for gs in groups]
-        info.factors_added += sum(len(s) for _, s in items)
-        remove = []
+        new_pairs = np.arange(max(n_in - 1, 0), n_new - 1)        # pairs whose second keyframe is new
+        lin_items = [(gs, gs.ready_between(n_in, n_new)) for gs in linear]
+        info.factors_added += len(new_pairs) + sum(len(sel) for _, sel in lin_items)
+        stale = np.zeros(0, np.int64)
         if check:
             last_check = n_in
-            stale, remove = _stale(groups, est, max(0, n_in - refresh_window, n_gone), n_in, relin_tol)
-            items += stale
-        run_update(items, np.arange(n_in, n_new), remove)
-        info.factors_refreshed += len(remove)
+            stale = _stale(groups, pair_fidx, est, max(0, n_in - refresh_window, n_gone), n_in, relin_tol)
+        info.factors_refreshed += run_update(np.union1d(new_pairs, stale), lin_items, np.arange(n_in, n_new))
         n_in = n_new
         times.append(time.perf_counter() - tu)
         bar.update(n_in)
@@ -458,12 +483,12 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
         info.online_state = est.copy()
         info.converged = False
         for _ in range(final_passes):
-            items, remove = _stale(groups, est, 0, n_kf, final_tol, final_theta_tol)
-            info.final_refreshed.append(len(remove))
-            if not remove:
+            stale = _stale(groups, pair_fidx, est, 0, n_kf, final_tol, final_theta_tol)
+            info.final_refreshed.append(len(stale))
+            if not len(stale):
                 info.converged = True
                 break
-            run_update(items, np.zeros(0, np.int64), remove)
+            run_update(stale, [], np.zeros(0, np.int64))
             info.iterations += 1
             new = keymap.from_values(smoother.calculateBestEstimate(), model.init)
             info.final_change_m.append(float(np.abs(new.X[:, :2] - est.X[:, :2]).max(initial=0.0)))
@@ -487,8 +512,8 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
 
 def smooth_incremental(drive: Drive, options: SmootherOptions | None = None, og: OGResult | None = None,
                        update_every: int = 10, refresh_window: int = 100, relin_tol: float = 0.05,
-                       refresh_every: int = 10, fixed_lag_s: float | None = None, final_passes: int = 50,
-                       final_tol: float = 1e-3, final_theta_tol: float = 1e-6,
+                       refresh_every: int = 30, fixed_lag_s: float | None = None, final_passes: int = 50,
+                       final_tol: float = 1e-3, final_theta_tol: float = 1e-8,
                        bias_params: BiasParams | None = None, covariances: bool = True,
                        isam_params: gtsam.ISAM2Params | None = None) -> SmootherResult:
     """Smooth a drive incrementally with iSAM2; returns a :class:`SmootherResult` like :func:`smooth`.

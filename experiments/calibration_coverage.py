@@ -252,12 +252,12 @@ def coverage(rows, method, variant):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="3 short drives per route (a smoke run)")
-    ap.add_argument("--seeds", type=int, default=None, help="seeds per route kind (default 24; --quick 3)")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds per route kind (default 50; --quick 3)")
     ap.add_argument("--duration", type=float, default=None, help="drive length [s] (default 600; --quick 240)")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
-    n = args.seeds or (3 if args.quick else 24)
+    n = args.seeds or (3 if args.quick else 50)
     dur = args.duration or (240.0 if args.quick else 600.0)
     over, physics = realistic_overrides()
     rows = []
@@ -309,19 +309,43 @@ the yaw is not observable from positions and held at the truth).
 * **Speed-dependent radius** (tyre growth): there is no single scale; the truth here is the
   drive's effective one (+0.03 % over the standstill radius); the fit's speed^2 weighting differs
   from the distance weighting by ~0.004 %.
-* **Rolled roads with a high GT origin**: camber and body roll move the GT origin 1.6 m above the
-  axle by h sin(roll) in the plane: the lateral lever arm the data define differs from the body-frame
-  one by 3-6 cm (compared with that effective truth here).
-* **Not fixed: suspension pitch/roll with a high GT origin biases the scale** (table below): the
-  planar model misses the GT origin's motion from the body's pitch and roll rates (omega_3D x p_3D
-  with p_z = -1.6 m). Switching off the suspension or putting the GT origin at axle height cuts the
-  mean bias from ~+0.026 % to ~+0.009 % on these flat drives (each drive +-0.01 %: the rest is not
-  resolved); GT noise does not matter. The fix needs the GT's roll and pitch rates in ``Drive.gt``
-  (Boreas pose files have ``angvel_x``/``angvel_y``): a reader change, left open. So the scale's
-  coverage stays low (54 %) on the realistic preset, and the yaw's is 87.5 % (std/RMS 0.89).
-* **Position method**: the forward lever arm (wheel frame) is biased by ~-17 cm (85 % coverage):
+* **Rolled roads and body pitch / roll with a high GT origin** (fixed: "planar" vs "after"): the
+  GT origin 1.6 m above the axle moves with the body's pitch and roll rates, and on a rolled body
+  (camber, the lean in turns) the yaw rate has components about the roll and pitch axes, so the GT
+  origin runs on another radius than the wheel. The planar model ``omega x p`` missed it: the
+  scale was biased by ~+0.02 % (h omega sin(roll) with the lean ~ u omega: it looks like distance;
+  58 % coverage, 54 % in the previous run of this script) and the lateral lever arm shifted by
+  h sin(roll) (3-6 cm; the planar variants are compared with that effective lever arm). The
+  calibration now takes the 3-D lever-arm velocity ``w x (x, y, z)`` with the GT's roll / pitch
+  rates (``GroundTruth.body_rates``: Boreas ``angvel_x``/``angvel_y``, the simulator's truth) and
+  the wheel's height in the GT frame (``GroundTruth.wheel_z``: -1.61 m on Boreas, the simulator's
+  ``-gt_height_m``): both biases are gone and the residual falls from ~0.013 to ~0.010 m/s
+  (ablation below: switching the suspension off or lowering the GT origin no longer matters).
+* **Cornering compliance driven by the wrong speed** (fixed): the rear axle's side slip is
+  C u^2 omega with u the axle centre's speed; the wheel's own speed d = u - omega h (h = 0.8 m from
+  the centre line) left a one-signed 2 C h d omega^2 sideways that biased the yaw (-0.003 deg,
+  half its std) and the forward lever arm (+0.5 to +2 cm). The term now uses the GT speed |v_GT|
+  (the Applanix sits on the centre line).
+* **Block-length estimate** (fixed): on these non-stationary drives the demeaned scores' noisy
+  negative autocorrelation tail, weighted by the lag, cancelled the 2 s GT-error correlation to
+  0 s; the sums now stop at the first non-positive lag (1-2.5 s found). The bootstrap variance is
+  also corrected for the covariance the blocks cut (x 1 / (1 - corr / block), ~1.05 on the std).
+* **Remaining**: the scale's truth is the distance-weighted effective one, the fit's is
+  speed^2-weighted (tyre growth: ~+0.002 % on flat drives, ~+0.003 % on the replayed real route
+  with its grades); the yaw's std is still ~5 % small (std / RMS 0.95; 91 % within 2 std, 90 % on
+  the replayed route), with no bias left (the errors come from the GT's 2 s correlated velocity
+  noise: with white GT noise alone std / RMS is 1.1 over 30 drives).
+* **Position method**: the forward lever arm (wheel frame) is biased by ~-15 cm (86 % coverage):
   OG itself ignores the rear axle's side slip in turns (the compliance), which the per-segment
-  alignments cannot absorb; scale (90 %) and lateral lever arm (94 %) are covered.
+  alignments cannot absorb; scale and lateral lever arm are covered. Not changed here.
+
+Real Boreas data: the shared sequence's pose files (10 Hz) carry ``angvel_x/y`` with ~0.04 rad/s
+of sample-to-sample noise that their velocities do not show (about 0.05 m/s on a 0.2 s window at
+1.61 m); the 3-D term then adds that much noise to the windows (the bootstrap std includes it).
+Whether the 200 Hz ``gps_post_process.csv`` rates are cleaner could not be checked (not shared).
+
+Ablation on flat realistic drives (4 seeds; with GT noise each drive scatters by +-0.01 % in scale,
+so only the "no GT noise" row shows the biases themselves):
 
 """ + (md_table(abl) if abl else "") + "\n"
     (args.out / "calibration_coverage.md").write_text(text)

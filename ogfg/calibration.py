@@ -82,12 +82,14 @@ replicates at once, re-weighted Gauss-Newton). Two things keep it honest:
   most 10 % of the variance, at least 20 s, and at most a tenth of the data (10 blocks; a warning
   when that loses more than 25 %);
 * the replicates' std is multiplied by :func:`honest_std`'s small-sample factor (Student t with
-  blocks - 1 degrees of freedom, 1.06 for 30 blocks, 1.22 for 10).
+  blocks - 1 degrees of freedom, 1.06 for 30 blocks, 1.22 for 10), and, with ``block_s="auto"``,
+  by ``1 / sqrt(1 - corr / block)`` per parameter (:func:`correlation_lengths`: the covariance the
+  blocks cut, to first order; ~1.05 for Applanix-like GT errors in 20 s blocks).
 
-Over 24 drives per route kind of the simulator's ``realistic`` preset the lever arm's errors lie
-within 2 std in 92-94 % of the drives, the yaw's in 88 %, the scale's in 54 % only: suspension
-pitch/roll with the GT origin 1.6 m above the wheel biases it by ~+0.02 % (omega_3D x p_3D, not in
-this planar model; ``experiments/results/calibration_coverage.md``). The formal values are
+Over 50 drives per route kind of the simulator's ``realistic`` preset (procedural suburbs and the
+replayed real Boreas route, 600 s) the errors lie within 2 std in 94 % of the drives for the
+scale, 95 % / 98 % for the lateral / forward lever arm and 91 % for the yaw (the planar model:
+63 % for the scale, biased +0.02 %; ``experiments/results/calibration_coverage.md``). The formal values are
 kept as ``std_formal``; their ratio shows how correlated the residuals are. With fewer than 5
 blocks the bootstrap is not attempted and ``std`` = formal (with a warning).
 """
@@ -306,7 +308,8 @@ class CalibrationResult:
     initial: Calibration | None = None
     warnings: list = field(default_factory=list)
     lever_sign: float = 1.0
-    std_inflation: dict | float = 1.0   # per parameter: small-sample factor of honest_std (1: formal std)
+    std_inflation: dict | float = 1.0   # per parameter: honest_std's small-sample factor times the cut-covariance
+                                        # factor 1 / sqrt(1 - corr / block) (block_s='auto'); 1: formal std
     block_s: float | None = None   # bootstrap block length used [s]
     correlation_s: float | None = None   # residual correlation length block_length found [s]
     compliance: float | None = None      # fitted rear cornering compliance [rad per m/s^2] (nuisance)
@@ -400,12 +403,21 @@ def block_length(s: CalibrationSamples, scores: np.ndarray, window_s: float, min
 
     Non-overlapping blocks of b windows drop the covariances between blocks: the bootstrap
     variance of a sum is low by ``2 sum_k k rho_k / (b (1 + 2 sum_k rho_k))`` (rho_k: the
-    autocorrelation at lag k windows, summed up to Sokal's window M >= 5 (1 + 2 sum rho)). b is
+    autocorrelation at lag k windows, summed over its initial positive run, at most up to Sokal's
+    window M >= 5 (1 + 2 sum rho): on non-stationary drives the demeaned scores' noisy negative
+    tail, weighted by k, used to cancel a 2 s correlation to 0). b is
     chosen so that this is at most ``max_variance_bias`` (10 %: ~5 % on the std) for every score
     component, and at least ``min_s``. The autocorrelation is computed per drive on the regular
     window grid (stationary windows are gaps: only pairs of moving windows count), by FFT.
-    Returns (block length [s], the worst component's correlation length ``2 sum k rho_k /
-    (1 + 2 sum rho_k)`` in s)."""
+    Returns (block length [s], the worst component's correlation length in s,
+    :func:`correlation_lengths`)."""
+    corr_s = float(np.max(correlation_lengths(s, scores, window_s)))
+    return max(min_s, corr_s / max_variance_bias), corr_s
+
+
+def correlation_lengths(s: CalibrationSamples, scores: np.ndarray, window_s: float) -> np.ndarray:
+    """Correlation length ``2 sum k rho_k / (1 + 2 sum rho_k)`` [s] of every score component (P,)
+    (:func:`block_length`): blocks of b seconds lose about this / b of the variance."""
     w = int(round(window_s * 1e9))
     cxx = np.zeros((MAX_LAG_WINDOWS, scores.shape[1]))
     cvv = np.zeros(MAX_LAG_WINDOWS)
@@ -426,16 +438,17 @@ def block_length(s: CalibrationSamples, scores: np.ndarray, window_s: float, min
     lags = int(np.argmin(ok)) if not ok.all() else len(ok)
     rho = cxx[:lags] / np.maximum(np.rint(cvv[:lags]), 1)[:, None]
     rho = rho / rho[0]
-    worst = 0.0
+    out = np.zeros(rho.shape[1])
     for j in range(rho.shape[1]):                          # a loop per parameter
         tau = 1 + 2 * np.cumsum(rho[1:, j])
         k = np.arange(1, len(tau) + 1)
         stop = np.flatnonzero(k >= 5 * tau)
         Mj = int(stop[0]) + 1 if len(stop) else len(tau)
+        neg = np.flatnonzero(rho[1:Mj + 1, j] <= 0)        # the initial positive run only: the noisy
+        Mj = int(neg[0]) if len(neg) else Mj                # negative tail, weighted by k, cancelled it
         long_run = max(1 + 2 * rho[1:Mj + 1, j].sum(), 1e-3)
-        worst = max(worst, max(2 * float(np.sum(k[:Mj] * rho[1:Mj + 1, j])), 0.0) / long_run)
-    corr_s = worst * window_s
-    return max(min_s, corr_s / max_variance_bias), corr_s
+        out[j] = max(2 * float(np.sum(k[:Mj] * rho[1:Mj + 1, j])), 0.0) / long_run * window_s
+    return out
 
 
 def bootstrap_replicates(s: CalibrationSamples, x: np.ndarray, blocks: np.ndarray, loss: str, f_scale: float,
@@ -580,9 +593,11 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
     std = dict(std_formal)
     inflation, corr_s, used_block = 1.0, None, None
     if std_method == "bootstrap":
-        used_block = block_s
+        used_block, corr_p = block_s, None
         if block_s == "auto":
-            used_block, corr_s = block_length(s, window_scores(sol.x, s, loss, f_scale, lever_sign), window_s)
+            scores = window_scores(sol.x, s, loss, f_scale, lever_sign)
+            used_block, corr_s = block_length(s, scores, window_s)
+            corr_p = correlation_lengths(s, scores, window_s)
             span = max(float(np.ptp(s.stamps[s.sequence == q])) * 1e-9 for q in np.unique(s.sequence))
             total = sum(float(np.ptp(s.stamps[s.sequence == q])) * 1e-9 for q in np.unique(s.sequence))
             cap = max(total / MIN_BOOT_BLOCKS, 20.0)
@@ -601,11 +616,14 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
             reps = bootstrap_replicates(s, sol.x, blocks, loss, f_scale, n_boot, seed, lever_sign)
             shares = block_variance_shares(_window_information(s, sol.x, blocks, loss, f_scale, lever_sign))
             sd, kk = honest_std(reps, nb, shares)
+            if corr_p is not None:       # the covariance the blocks cut, to first order (at most half)
+                kk = kk / np.sqrt(1.0 - np.minimum(corr_p / used_block, 0.5))
+                sd = np.std(reps, axis=0, ddof=1) * kk
             std = {k: float(v) for k, v in zip(PARAM_NAMES, sd)}
             inflation = {k: float(v) for k, v in zip(PARAM_NAMES, kk)}
             method = (f"block bootstrap ({n_boot} replicates, {nb} blocks of {used_block:.0f} s"
                       + (f" from the residual correlation of {corr_s:.1f} s" if corr_s is not None else "")
-                      + f"; small-sample factors {min(kk):.2f}-{max(kk):.2f})")
+                      + f"; small-sample and cut-covariance factors {min(kk):.2f}-{max(kk):.2f})")
             if nb < MIN_BOOT_BLOCKS:
                 warnings.append(f"only {nb} blocks of {used_block:.0f} s: the std rests on few independent blocks "
                                 f"(inflated x{min(kk):.2f}-{max(kk):.2f})")

@@ -19,7 +19,6 @@ Right perturbations (``X <- X Exp(delta)``, gtsam convention). Perturbing step k
     A_k   = Ad(dT^-1 C_k) Jr(xi_k)
     Sigma = sum_k A_k Q_k A_k^T,    Q_k = diag(var_d_k, var_lat_k, sigma_gyro^2 dt_k)
     J_b   = sum_k A_k [0, 0, -dt_k]^T       so that  dT(b_lin + db) ~= dT(b_lin) Exp(J_b db)
-    J_s   = sum_k A_k [d_k, 0, 0]^T         so that  dT(d (1 + s)) ~= dT(d) Exp(J_s s)  (wheel scale)
     J_slip = sum_k A_k [[-dt_k, 0], [0, dt_k], [0, 0]]   for a constant wheel slip velocity
             u = (u_long, u_lat) [m/s] over the interval: the wheel's true step is
             [d_k - u_long dt_k, u_lat dt_k, dtheta_k], so dT(u) ~= dT Exp(J_slip u)
@@ -50,11 +49,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from . import se2
-
-#: default re-preintegration threshold on the heading error of the first-order bias correction,
-#: |b - b_ref| * T_interval [rad]. The neglected term is second order: the translation error is about
-#: L * (|db| T)^2 / 6 for an interval of length L, i.e. <= 0.2 um per metre at 1e-3 rad.
-REPREINTEGRATE_DTHETA = 1e-3
 
 _CHUNK_STEPS = 1 << 18   # steps per vectorised batch (bounds the memory of the (n, 3, 3) temporaries)
 
@@ -87,26 +81,20 @@ class Preintegrated:
     ``dT`` (K, 3) relative pose [x m, y m, theta rad] of keyframe i+1 in keyframe i at ``b_lin``;
     ``cov`` (K, 3, 3) its covariance in the tangent space at ``dT`` (right perturbation);
     ``J_b`` (K, 3) d(dT)/d(bias offset) [m s, m s, s] (right perturbation);
-    ``J_s`` (K, 3) d(dT)/d(relative wheel-scale offset) [m, m, rad] (for a scale/slip state);
     ``J_slip`` (K, 3, 2) d(dT)/d(slip velocity [u_long, u_lat]) [s] (see module docstring);
     ``b_ref`` (K,) [rad/s] the bias the interval was linearised at (dt-weighted mean of ``b_lin``):
     the factor applies ``dT Exp(J_b (B_i - b_ref_i))``;
-    ``duration`` (K,) [s]; ``distance`` (K,) [m] sum of |d|; ``kf_index`` (K+1,) step indices.
-    The raw per-step inputs (``d``, ``dtheta_raw``, ``dt``, ``b_lin``) and ``noise`` are kept for
-    :func:`repreintegrate`.
+    ``duration`` (K,) [s]; ``distance`` (K,) [m] sum of |d|; ``kf_index`` (K+1,) step indices;
+    ``b_lin`` (N,) the per-step bias linearisation point; ``noise`` the model used.
     """
     kf_index: np.ndarray
     dT: np.ndarray
     cov: np.ndarray
     J_b: np.ndarray
-    J_s: np.ndarray
     J_slip: np.ndarray
     b_ref: np.ndarray
     duration: np.ndarray
     distance: np.ndarray
-    d: np.ndarray
-    dtheta_raw: np.ndarray
-    dt: np.ndarray
     b_lin: np.ndarray
     noise: StepNoise
 
@@ -244,7 +232,7 @@ def _interval_products(E, starts, lengths):
 
 
 def _preintegrate_core(d, dtheta_raw, dt, b_step, kf_index, noise: StepNoise):
-    """Vectorised preintegration; returns (dT, cov, J_b, J_s, J_slip, b_ref, duration, distance)."""
+    """Vectorised preintegration; returns (dT, cov, J_b, J_slip, b_ref, duration, distance)."""
     s0, s1 = int(kf_index[0]), int(kf_index[-1])
     sl = slice(s0, s1)
     d_, dt_, b_ = d[sl], dt[sl], b_step[sl]
@@ -259,7 +247,6 @@ def _preintegrate_core(d, dtheta_raw, dt, b_step, kf_index, noise: StepNoise):
     K = len(starts)
     cov = np.empty((K, 3, 3))
     J_b = np.empty((K, 3))
-    J_s = np.zeros((K, 3))
     J_slip = np.zeros((K, 3, 2))
     # chunks of whole intervals, each reduced with np.add.reduceat
     cl = np.cumsum(lengths)
@@ -283,21 +270,19 @@ def _preintegrate_core(d, dtheta_raw, dt, b_step, kf_index, noise: StepNoise):
                                  M10 * M10 * q0 + M11 * M11 * q1 + m1 * m1 * q2,
                                  m0 * q2, m1 * q2, q2,
                                  -dt_[k0:k1] * m0, -dt_[k0:k1] * m1, -dt_[k0:k1],
-                                 d_[k0:k1] * M00, d_[k0:k1] * M10,
                                  -dt_[k0:k1] * M00, -dt_[k0:k1] * M10, dt_[k0:k1] * M01, dt_[k0:k1] * M11])
         red = np.add.reduceat(terms, starts[i0:i1] - k0, axis=0)
         cov[i0:i1] = red[:, [[0, 1, 3], [1, 2, 4], [3, 4, 5]]]
         J_b[i0:i1] = red[:, 6:9]
-        J_s[i0:i1, :2] = red[:, 9:11]
-        J_slip[i0:i1, :2, 0] = red[:, 11:13]
-        J_slip[i0:i1, :2, 1] = red[:, 13:15]
+        J_slip[i0:i1, :2, 0] = red[:, 9:11]
+        J_slip[i0:i1, :2, 1] = red[:, 11:13]
     duration = np.add.reduceat(dt_, starts)
     distance = np.add.reduceat(np.abs(d_), starts)
     bsum = np.add.reduceat(b_ * dt_, starts)
     bmean = np.add.reduceat(b_, starts) / lengths
     with np.errstate(invalid="ignore", divide="ignore"):
         b_ref = np.where(duration > 0, bsum / np.where(duration > 0, duration, 1.0), bmean)
-    return dT, cov, J_b, J_s, J_slip, b_ref, duration, distance
+    return dT, cov, J_b, J_slip, b_ref, duration, distance
 
 
 def preintegrate(d, dtheta_raw, dt, b_lin, kf_index, noise: StepNoise | None = None) -> Preintegrated:
@@ -332,41 +317,5 @@ def preintegrate(d, dtheta_raw, dt, b_lin, kf_index, noise: StepNoise | None = N
     b_step = _as_step_bias(b_lin, n)
     if not np.all(np.isfinite(b_step)):
         raise ValueError("preintegrate: non-finite bias linearisation point")
-    dT, cov, J_b, J_s, J_slip, b_ref, duration, distance = _preintegrate_core(d, dtheta_raw, dt, b_step, kf, noise)
-    return Preintegrated(kf, dT, cov, J_b, J_s, J_slip, b_ref, duration, distance, d, dtheta_raw, dt, b_step,
-                         noise)
-
-
-def needs_repreintegration(pre: Preintegrated, b, max_dtheta: float = REPREINTEGRATE_DTHETA) -> np.ndarray:
-    """(K,) bool: intervals whose bias estimate ``b`` moved so far from ``b_ref`` that the first-order
-    correction is stale, i.e. ``|b - b_ref| * duration > max_dtheta`` [rad]."""
-    db = np.broadcast_to(np.asarray(b, dtype=float), pre.b_ref.shape) - pre.b_ref
-    return np.abs(db) * pre.duration > max_dtheta
-
-
-def repreintegrate(pre: Preintegrated, b, max_dtheta: float = REPREINTEGRATE_DTHETA, mask=None):
-    """Re-linearise intervals at new bias estimates ``b`` (scalar or (K,), rad/s).
-
-    Intervals selected by ``mask`` (default :func:`needs_repreintegration`) get their per-step
-    ``b_lin`` shifted by ``b_i - b_ref_i`` (keeping any variation inside the interval) and are
-    preintegrated again; the others are copied unchanged. Returns ``(new_pre, mask)``; factors of the
-    masked intervals must be rebuilt.
-    """
-    bK = np.broadcast_to(np.asarray(b, dtype=float), pre.b_ref.shape)
-    mask = needs_repreintegration(pre, bK, max_dtheta) if mask is None else np.asarray(mask, dtype=bool)
-    out = replace(pre, dT=pre.dT.copy(), cov=pre.cov.copy(), J_b=pre.J_b.copy(), J_s=pre.J_s.copy(),
-                  J_slip=pre.J_slip.copy(),
-                  b_ref=pre.b_ref.copy(), b_lin=pre.b_lin.copy())
-    sel = np.flatnonzero(mask)
-    if len(sel) == 0:
-        return out, mask
-    s = pre.kf_index[:-1][sel]
-    L = np.diff(pre.kf_index)[sel]
-    steps = np.repeat(s - (np.cumsum(L) - L), L) + np.arange(L.sum())
-    out.b_lin[steps] = pre.b_lin[steps] + np.repeat(bK[sel] - pre.b_ref[sel], L)
-    kf = np.concatenate([[0], np.cumsum(L)])
-    dT, cov, J_b, J_s, J_slip, b_ref, _, _ = _preintegrate_core(pre.d[steps], pre.dtheta_raw[steps], pre.dt[steps],
-                                                        out.b_lin[steps], kf, pre.noise)
-    out.dT[sel], out.cov[sel], out.J_b[sel], out.J_s[sel], out.b_ref[sel] = dT, cov, J_b, J_s, b_ref
-    out.J_slip[sel] = J_slip
-    return out, mask
+    dT, cov, J_b, J_slip, b_ref, duration, distance = _preintegrate_core(d, dtheta_raw, dt, b_step, kf, noise)
+    return Preintegrated(kf, dT, cov, J_b, J_slip, b_ref, duration, distance, b_step, noise)

@@ -109,15 +109,6 @@ def test_bias_jacobian_finite_differences(seed):
     fd = (4 * central(h / 2) - central(h)) / 3
     rel = np.abs(fd - pre.J_b).max(axis=1) / np.abs(pre.J_b).max(axis=1)
     assert rel.max() <= 1e-7, rel
-    # wheel-scale Jacobian: d -> d (1 + s)
-    def central_s(h):
-        plus = P.preintegrate(d * (1 + h), dth, dt, bias, kf).dT
-        minus = P.preintegrate(d * (1 - h), dth, dt, bias, kf).dT
-        return (se2.log(se2.between(pre.dT, plus)) - se2.log(se2.between(pre.dT, minus))) / (2 * h)
-
-    fds = (4 * central_s(5e-6) - central_s(1e-5)) / 3
-    assert np.all(pre.J_s[:, 2] == 0)
-    assert (np.abs(fds - pre.J_s).max(axis=1) / np.abs(pre.J_s).max(axis=1)).max() <= 1e-7
     # the first-order correction predicts the re-preintegrated interval (second order residual)
     db = 2e-4
     exact = P.preintegrate(d, dth, dt, pre.b_lin + db, kf).dT
@@ -208,29 +199,6 @@ def test_wheel_noise_does_not_depend_on_the_sample_rate():
     assert moving.sum() > 50
     assert np.allclose(covs[2][moving], covs[0][moving], rtol=0.02)     # forward variance per metre
     assert np.allclose(covs[3], covs[1], rtol=1e-6)                      # gyro variance per second
-
-
-def test_repreintegrate():
-    d, dth, dt, bias = curvy_steps(n=2000, seed=5)
-    kf = P.keyframes_every_n(len(d), 100)                        # 1 s intervals
-    pre = P.preintegrate(d, dth, dt, bias, kf)
-    b_new = pre.b_ref.copy()
-    b_new[[3, 7]] += 0.01                                        # 1e-2 rad > threshold
-    b_new[[5]] += 1e-4                                           # 1e-4 rad < threshold
-    new, mask = P.repreintegrate(pre, b_new)
-    assert np.flatnonzero(mask).tolist() == [3, 7]
-    keep = ~mask
-    assert np.array_equal(new.dT[keep], pre.dT[keep]) and np.array_equal(new.cov[keep], pre.cov[keep])
-    fresh = P.preintegrate(d, dth, dt, new.b_lin, kf)
-    assert np.allclose(new.dT, fresh.dT, atol=1e-13)
-    assert np.allclose(new.J_b, fresh.J_b, rtol=1e-12)
-    assert np.allclose(new.b_ref[mask], b_new[mask], atol=1e-15)
-    # the first-order correction at the threshold is accurate to < L * (1e-3)^2
-    db = P.REPREINTEGRATE_DTHETA / pre.duration
-    exact = P.preintegrate(d, dth, dt, pre.b_lin + np.repeat(db, np.diff(kf)), kf).dT
-    err = np.linalg.norm(se2.log(se2.between(exact, pre.predict(pre.b_ref + db)))[:, :2], axis=1)
-    assert np.all(err <= 0.5 * pre.distance * P.REPREINTEGRATE_DTHETA ** 2 + 1e-12)
-    assert not np.any(P.needs_repreintegration(pre, pre.b_ref + 0.99 * db))
 
 
 def test_keyframe_helpers():

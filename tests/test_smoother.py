@@ -37,47 +37,6 @@ def test_og_is_the_special_case_over_an_8km_drive():
     assert np.abs(se2.wrap(res.trajectory.poses[:, 2] - og.trajectory.poses[:, 2])).max() <= 1e-12
 
 
-def test_batch_equals_gtsam_graph_with_the_custom_factor(drift_drive):
-    """Same wheel+gyro+bias problem solved by our banded GN and by GTSAM (CustomFactor + native)."""
-    import gtsam
-    from factors import motion, wheel_gyro
-    from ogfg.graph import gauss_newton
-    drive, og = drift_drive
-    # a 120 s piece keeps the GTSAM graph small
-    opt = SmootherOptions(accel=False, motion_prior=False)
-    model = build_model(drive, og.steps, opt)
-    K = 1200
-    keep = [g.subset(np.flatnonzero(g.kf < K)) for g in model.problem.groups]
-    from ogfg.smoother.problem import Problem
-    prob = Problem(Layout(K + 1, model.problem.layout.blocks), keep)
-    init = model.init
-    sub = type(init)(init.X[:K + 1], init.V[:K + 1], init.B[:K + 1], init.A[:K + 1], init.U[:K + 1])
-    ours, _ = prob.solve(sub)
-
-    X, B = gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.B
-    T_gw = np.asarray(drive.calib.T_gt_wheel)
-    pre = model.pre
-    g = gtsam.NonlinearFactorGraph()
-    v = gtsam.Values()
-    Xw = se2.compose(sub.X, T_gw)
-    for k in range(K):
-        g.add(wheel_gyro.wheel_gyro_factor(X(k), X(k + 1), B(k), pre.dT[k], pre.J_b[k], pre.b_ref[k], pre.cov[k]))
-        g.add(motion.bias_random_walk(B(k), B(k + 1), opt.sigma_bias_rw, pre.duration[k]))
-    for k in range(K + 1):
-        v.insert(X(k), gtsam.Pose2(*Xw[k]))
-        v.insert(B(k), np.array([sub.B[k]]))
-    g.add(gtsam.PriorFactorVector(B(0), np.array([sub.B[0]]), gtsam.noiseModel.Isotropic.Sigma(1, opt.sigma_bias0)))
-    g.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*Xw[0]), gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-6, 1e-6, 1e-7]))))
-    zr = next(gr for gr in keep if gr.name == "zero_rate")
-    for k, target, W in zip(zr.kf, zr.data["target"][:, 0], zr.sqrt_info[:, 0, 0]):
-        g.add(gtsam.PriorFactorVector(B(int(k)), np.array([target]), gtsam.noiseModel.Isotropic.Sigma(1, 1.0 / W)))
-    vals, _ = gauss_newton(g, v)
-    ref = np.array([[vals.atPose2(X(k)).x(), vals.atPose2(X(k)).y()] for k in range(K + 1)])
-    mine = se2.compose(ours.X, T_gw)[:, :2]
-    assert np.abs(ref - mine).max() < 1e-8
-    assert np.abs(np.array([vals.atVector(B(k))[0] for k in range(K + 1)]) - ours.B).max() < 1e-10
-
-
 def test_every_factor_jacobian_matches_finite_differences(drift_drive):
     drive, og = drift_drive
     gnss = (drive.gt.trajectory.stamps[::400], drive.gt.trajectory.xy[::400], 2.0)

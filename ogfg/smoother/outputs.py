@@ -10,8 +10,11 @@
   of the wheel point along its rolling axis; ``standstill``: the detector said parked,
   ``standstill_rejected``: its zero-velocity / zero-rate factor lies beyond its gate at the solution.
 * ``bias.csv``: ``stamp_ns, t_s, gyro_bias_rad_s, sigma_rad_s`` (+ ``true_gyro_bias_rad_s``).
-* ``pose_covariance.csv``: keyframe poses (GT frame, odometry world) with their marginal
-  covariance ``c_xx c_xy c_xt c_yy c_yt c_tt`` [m^2, m rad, rad^2].
+* ``pose_covariance.csv``: keyframe poses (GT frame, odometry world) with their marginal covariance
+  in the **body tangent space** of the right perturbation (``X Exp(delta)``, gtsam's Pose2 convention):
+  ``body_c_xx body_c_xy body_c_xt body_c_yy body_c_yt c_tt`` [m^2, m rad, rad^2] (x, y along the GT
+  frame's own axes), and the position covariance rotated into the **world** (odometry) frame,
+  ``world_c_xx world_c_xy world_c_yy`` [m^2] (to first order: R Sigma_xy R^T).
 * metrics (merged into ``metrics.json``): OG vs smoothed translation/rotation error, RPE over 1 s
   windows inside vs outside true slip, slip-flag precision/recall/F1 per interval and per episode,
   and NEES of the pose covariances against GT.
@@ -262,9 +265,13 @@ def write_tables(result: SmootherResult, out_dir) -> dict:
         o = result.model.problem.layout.offset["X"]
         S = result.covariances[:, o:o + 3, o:o + 3]
         X = result.state.X
+        c, s_ = np.cos(X[:, 2]), np.sin(X[:, 2])
+        R = np.stack([np.stack([c, -s_], -1), np.stack([s_, c], -1)], -2)
+        Sw = R @ S[:, :2, :2] @ np.swapaxes(R, 1, 2)             # position covariance in the world frame
         c = {"stamp_ns": result.model.stamps, "x": X[:, 0], "y": X[:, 1], "theta": X[:, 2],
-             "c_xx": S[:, 0, 0], "c_xy": S[:, 0, 1], "c_xt": S[:, 0, 2], "c_yy": S[:, 1, 1],
-             "c_yt": S[:, 1, 2], "c_tt": S[:, 2, 2]}
+             "body_c_xx": S[:, 0, 0], "body_c_xy": S[:, 0, 1], "body_c_xt": S[:, 0, 2], "body_c_yy": S[:, 1, 1],
+             "body_c_yt": S[:, 1, 2], "c_tt": S[:, 2, 2],
+             "world_c_xx": Sw[:, 0, 0], "world_c_xy": Sw[:, 0, 1], "world_c_yy": Sw[:, 1, 1]}
         files["pose_covariance_csv"] = _write_csv(out / "pose_covariance.csv", c)
     return files
 

@@ -539,8 +539,12 @@ class Problem:
 
     # -- covariances --------------------------------------------------------------------------
     def marginal_blocks(self, state: State) -> np.ndarray:
-        """(K+1, nb, nb) marginal covariances of each keyframe's free variables (layout order),
-        from the block-tridiagonal information matrix at ``state`` (robust weights included)."""
+        """(K+1, nb, nb) marginal covariances of each keyframe's free variables (layout order, the
+        body-tangent space of the right perturbation), at ``state`` (robust weights included): from the
+        block-tridiagonal information matrix of a pure chain, or with extra factors from GTSAM's
+        ``Marginals`` of the whole linear system."""
+        if self.general and self.extra is not None:
+            return self._gtsam_marginals(state)
         L = self.layout
         ab, _ = self.normal_equations(state)
         u, nb, K1 = ab.shape[0] - 1, L.nb, L.n_kf
@@ -569,3 +573,33 @@ class Problem:
         for k in range(K1 - 2, -1, -1):
             S[k] = D[k] - Uo[k] @ np.linalg.solve(S[k + 1], Uo[k].T)
         return np.linalg.inv(T + S - D)
+
+    def _gtsam_marginals(self, state: State) -> np.ndarray:
+        """Marginal covariances of the stacked keyframe variables by ``gtsam.Marginals`` (any structure)."""
+        import gtsam
+
+        from .keys import stack_key
+        L = self.layout
+        nb = L.nb
+        P, bb, singles = self.pair_blocks(state)
+        K, R = bb.shape
+        keys = (stack_key(0) + np.arange(L.n_kf)).tolist()
+        gfg = gtsam.GaussianFactorGraph()
+        unit = gtsam.noiseModel.Unit.Create(R)
+        for k in range(K):
+            gfg.add(keys[k], np.ascontiguousarray(P[k, :, :nb]), keys[k + 1], np.ascontiguousarray(P[k, :, nb:]),
+                    bb[k], unit)
+        for pair, rows, b in singles:
+            u = gtsam.noiseModel.Unit.Create(b.shape[1])
+            for i, p in enumerate(pair.tolist()):
+                gfg.add(keys[p], rows[i, :, :nb], keys[p + 1], rows[i, :, nb:], b[i], u)
+        for ks, blocks, b in self.extra.linear_factors(state, lambda k: (keys[k], 0, nb)):
+            _add_jacobian(gfg, ks, blocks, b)
+        zero = gtsam.VectorValues()
+        for k in keys:
+            zero.insert(k, np.zeros(nb))
+        for k, d in self.extra.user_dims.items():
+            zero.insert(k, np.zeros(d))
+        m = gtsam.Marginals(gfg, zero)
+        return np.array([m.marginalCovariance(k) for k in keys])
+

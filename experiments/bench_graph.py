@@ -9,11 +9,14 @@ One run prints:
     time, Gauss-Newton iterations (GNC steps); and the native gtsam reference of the same length,
     a ``BetweenFactorPose2`` chain of the same preintegrated wheel+gyro increments (bias fixed:
     the paper's OG, no bias, velocity or slip states) from the DR initialisation, built and solved
-    with ``LevenbergMarquardtOptimizer`` and with ``GaussNewtonOptimizer`` -> time ratios;
+    with ``LevenbergMarquardtOptimizer`` and with ``GaussNewtonOptimizer`` -> time ratios; then both
+    with a **loop closure** (a ``BetweenFactorPose2`` between keyframes 100 and K - 100): ogfg's
+    ``solve(model, extra)`` (GTSAM elimination of the whole system) vs the native chain + the same
+    factor under LM;
 (b) ``smooth_incremental`` over the same drive: real-time factor (drive duration / wall time) of
-    the online part and of the whole call (online + final passes to the batch optimum), mean
-    wall time per update in the first / last 10 % of the drive, for update_every 10 (one update per
-    second) and 1, the Pose2 key layout, and the fixed-lag smoother;
+    the online part and of the whole call (online + final relinearisation to the batch optimum),
+    mean wall time per update in the first / last 10 % of the drive, for update_every 10 (one
+    update per second) and 1, and the fixed-lag smoother;
 (c) scaling: the same drive at 100 Hz keyframes (100k keyframes) against 10 Hz (10k): batch,
     native chain (LM in a big-stack thread) and iSAM2, with the peak RSS of each case;
 and the accuracy of OG, batch and iSAM2 (Boreas-style KITTI translation error vs the simulator's
@@ -67,16 +70,33 @@ def case_og(duration, out):
     return {"t_err": _t_err(drive, og.trajectory)}
 
 
-def case_batch(duration, out, robust="default", period=0.1, covariances=True):
-    from ogfg.smoother import smooth
+def _loop(n_kf):
+    return 100, n_kf - 101
+
+
+def case_batch(duration, out, robust="default", period=0.1, covariances=True, loop=False):
+    import gtsam
+
+    from ogfg.smoother import build, smooth, solve
     drive, og = _drive(duration)
     t = time.perf_counter()
-    res = smooth(drive, _options(robust, period), og=og, covariances=covariances)
+    if loop:      # the model, and a loop closure consistent with its start values, then the general path
+        model = build(drive, _options(robust, period), og=og)
+        i, j = _loop(len(model.init.X))
+        v = model.values()
+        rel = v.atPose2(gtsam.symbol_shorthand.X(i)).between(v.atPose2(gtsam.symbol_shorthand.X(j)))
+        extra = gtsam.NonlinearFactorGraph()
+        extra.add(gtsam.BetweenFactorPose2(gtsam.symbol_shorthand.X(i), gtsam.symbol_shorthand.X(j), rel,
+                                           gtsam.noiseModel.Isotropic.Sigma(3, 0.05)))
+        res = solve(model, extra, covariances=covariances)
+        res.timings.update(model.timings)
+    else:
+        res = smooth(drive, _options(robust, period), og=og, covariances=covariances)
     total = time.perf_counter() - t
     np.save(out, res.state.X)
     # the same Gauss-Newton/IRLS run to convergence (smooth() stops at a relative cost decrease of 1e-9)
     conv_m = conv_cost = None
-    if robust in ("none", "cauchy"):
+    if robust in ("none", "cauchy") and not loop:
         conv, _ = res.model.problem.solve(res.state, max_iters=100, step_tol=1e-12, cost_tol=0.0)
         np.save(out.replace(".npy", "_conv.npy"), conv.X)
         conv_m = float(np.linalg.norm(conv.X[:, :2] - res.state.X[:, :2], axis=1).max())
@@ -87,12 +107,34 @@ def case_batch(duration, out, robust="default", period=0.1, covariances=True):
             "to_converged_m": conv_m, "cost": float(res.model.problem.cost(res.state)), "conv_cost": conv_cost}
 
 
-def case_native(duration, out, period=0.1):
+def native_chain(pre, poses, loop=False):
+    """The GTSAM baseline: native ``BetweenFactorPose2`` on the preintegrated motions (bias held at
+    ``b_ref``), a tight prior on the first pose, start values ``poses`` ((K+1, 3)); ``loop``: plus the
+    loop closure of :func:`case_batch`."""
+    import gtsam
+    X = gtsam.symbol_shorthand.X
+    g = gtsam.NonlinearFactorGraph()
+    g.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*poses[0]),
+                                 gtsam.noiseModel.Diagonal.Sigmas(np.array([1e-4, 1e-4, 1e-5]))))
+    for i in range(len(pre)):
+        g.add(gtsam.BetweenFactorPose2(X(i), X(i + 1), gtsam.Pose2(*pre.dT[i]),
+                                       gtsam.noiseModel.Gaussian.Covariance(pre.cov[i], False)))
+    if loop:
+        i, j = _loop(len(poses))
+        g.add(gtsam.BetweenFactorPose2(X(i), X(j), gtsam.Pose2(*poses[i]).between(gtsam.Pose2(*poses[j])),
+                                       gtsam.noiseModel.Isotropic.Sigma(3, 0.05)))
+    v = gtsam.Values()
+    for k, p in enumerate(poses):
+        v.insert(X(k), gtsam.Pose2(*p))
+    return g, v
+
+
+def case_native(duration, out, period=0.1, loop=False):
     """BetweenFactorPose2 chain of the smoother's preintegrated increments, DR start values."""
     import gtsam
 
     from factors import preintegration as P
-    from ogfg.graph import native_chain, run_with_big_stack
+    from ogfg.smoother.bigstack import run_with_big_stack
     drive, og = _drive(duration)
     st = og.steps
     kf = P.keyframes_by_time(st.stamps, period)
@@ -100,7 +142,7 @@ def case_native(duration, out, period=0.1):
     poses = pre.chain()
 
     def build():
-        return native_chain(pre, poses)
+        return native_chain(pre, poses, loop)
 
     def timed(kind, solver):
         t = time.perf_counter()
@@ -248,20 +290,24 @@ def main():
                     print(f"  ratio smooth({rob}) / native LM: total without covariances {no_cov / lm:.1f}x "
                           f"(with {r['total_s'] / lm:.1f}x), build+solve {(r['build_s'] + r['solve_s']) / lm:.1f}x, "
                           f"solve {r['solve_s'] / lm:.1f}x (target <= 3x)")
+        # with a loop closure: ogfg's general path (GTSAM elimination) vs the native chain + the same factor
+        bl = go("batch_default_loop", {"kind": "batch", "robust": "default", "loop": True, "covariances": False})
+        nl = go("native_loop", {"kind": "native", "loop": True})
+        if bl and nl:
+            print(f"  with a loop closure (keyframes 100 and K-101): solve(model, extra) default {bl['total_s']:.2f} s "
+                  f"({bl['iters']} iterations), native chain + loop LM {nl['lm']['total_s']:.2f} s -> "
+                  f"{bl['total_s'] / nl['lm']['total_s']:.1f}x (target <= 5x); without the loop "
+                  + (f"{(R['batch_default']['total_s'] - R['batch_default']['cov_s']) / nat['lm']['total_s']:.1f}x"
+                     if nat and R.get("batch_default") else "-"), flush=True)
 
         # (b) iSAM2 ----------------------------------------------------------------------------------
         print(f"\n(b) incremental smoothing (iSAM2, QR), 10 Hz keyframes; RTF = {D:g} s / wall time", flush=True)
         variants = [
-            ("isam_none", "none, single/vector, every 10", {"robust": "none"}, "batch_none"),
+            ("isam_none", "none, every 10", {"robust": "none"}, "batch_none"),
             ("isam_default", "default (gnc->cauchy), every 10", {"robust": "default"}, "batch_cauchy"),
             ("isam_none_1", "none, every 1", {"robust": "none", "update_every": 1}, "batch_none"),
-            ("isam_pose2", "none, Pose2+S (merged/pose2)", {"robust": "none", "keys": "merged", "chart": "pose2"},
-             "batch_none"),
             ("isam_lag", "none, fixed lag 10 s", {"robust": "none", "fixed_lag_s": 10.0}, "batch_none"),
         ]
-        if not big:
-            variants.insert(3, ("isam_pose2_blocks", "none, Pose2+V,B,A,U (blocks)",
-                                {"robust": "none", "keys": "blocks", "chart": "pose2"}, "batch_none"))
         print(f"  {'variant':<34}{'online s':>9}{'RTF':>7}{'final s':>8}{'passes':>7}{'total s':>8}{'RTF':>6}"
               f"{'ms/upd 1st10%':>14}{'last10%':>8}{'refr':>7}{'|dp| online':>12}{'|dp| final':>11}"
               f"{'t_err %':>8}{'RSS MB':>7}")
@@ -276,9 +322,9 @@ def main():
                   f"{(maxdiff(r, R.get(ref), converged=True) if not lag else float('nan')):>11.1e}{r['t_err']:>8.3f}"
                   f"{r['rss_mb']:>7.0f}",
                   flush=True)
-        print("  |dp| online: max position difference [m] of the estimate before the final passes (fixed lag: its "
-              "lagged estimate) to smooth() with the same kernel; |dp| final: of the result to the converged batch "
-              "optimum")
+        print("  |dp| online: max position difference [m] of the estimate before the final relinearisation (fixed lag: "
+              "its lagged estimate) to smooth() with the same kernel; |dp| final: of the result to the converged batch "
+              "optimum (target <= 1e-6 m); RTF target >= 100x for the total")
 
         # (c) scaling ----------------------------------------------------------------------------------
         if big:

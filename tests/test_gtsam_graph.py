@@ -130,8 +130,9 @@ def test_general_path_equals_the_banded_fast_path(short_drive, robust):
     assert b.problem.general and not a.problem.general
     assert np.abs(a.state.X[:, :2] - b.state.X[:, :2]).max() <= 1e-9
     assert np.abs(a.state.B - b.state.B).max() <= 1e-12
-    c = solve(m, general=True, ordering="metis")
-    assert np.abs(a.state.X[:, :2] - c.state.X[:, :2]).max() <= 1e-9
+    for order in ("colamd", "metis"):
+        c = solve(m, general=True, ordering=order)
+        assert np.abs(a.state.X[:, :2] - c.state.X[:, :2]).max() <= 1e-9, order
 
 
 def test_gnc_rejects_a_wrong_robust_loop_closure(short_drive):

@@ -215,14 +215,15 @@ def build(drive: Drive, options: SmootherOptions | None = None, og: OGResult | N
 
 
 def solve(model: Model, extra=None, extra_values=None, covariances: bool = False, general: bool = False,
-          ordering: str = "colamd") -> SmootherResult:
+          ordering: str = "chain") -> SmootherResult:
     """Optimise ``model`` plus ``extra`` (a ``gtsam.NonlinearFactorGraph`` of any factors on the smoother's
     keys ``X/V/B/A/U(k)`` and on the user's own keys, whose initial values come in ``extra_values``; a
     ``Values`` may also hold smoother keys: those start the optimisation there).
 
     ogfg's factors are linearised vectorised in numpy and the extra ones by gtsam
     (``graph.linearize``); each Gauss-Newton step eliminates the combined system with GTSAM's sparse
-    machinery (``ordering``: 'colamd' or 'metis'; multifrontal QR), or, for a pure chain (no extra
+    machinery (``ordering``: 'chain' = the keyframes from last to first, or gtsam's 'colamd' / 'metis';
+    multifrontal Cholesky, QR where gtsam finds it indeterminate), or, for a pure chain (no extra
     factors, ``general=False``), with a banded LAPACK Cholesky (the same step, tested equal). Robust
     kernels act on every factor (gtsam's own for extra factors with a ``noiseModel.Robust``); GNC
     (``options.robust='gnc'``) re-weights ogfg's robust groups and every robust extra factor.
@@ -251,7 +252,7 @@ def solve(model: Model, extra=None, extra_values=None, covariances: bool = False
     report = observability_report(model)
     if ex is not None:
         report.append(f"extra factors: {len(ex)} (keys on {len(ex.own)} smoother variables and "
-                      f"{len(ex.user_dims)} of the user's own), GTSAM elimination ({ordering}, QR)")
+                      f"{len(ex.user_dims)} of the user's own), GTSAM elimination ({ordering} ordering)")
     if info.line_search_failed:
         report.append("WARNING: Gauss-Newton stopped on a step no line search made descend: not converged")
     return SmootherResult(model, state, info, traj, model.og, weights, cov, report, timings, prob)

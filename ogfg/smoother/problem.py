@@ -237,17 +237,17 @@ class Problem:
     """ogfg's factor groups on a keyframe chain, plus optional :class:`~ogfg.smoother.extra.ExtraFactors`
     (any gtsam factors of a user). Gauss-Newton steps: the banded LAPACK solve when the graph is a pure
     chain (:meth:`normal_equations`), else GTSAM's sparse elimination of the whole linear system
-    (:meth:`general_step`: COLAMD or METIS ordering, multifrontal QR); ``general=True`` forces the
-    latter (tested equal to the banded one)."""
+    (:meth:`general_step`, :meth:`_eliminate`: chain, COLAMD or METIS ordering, multifrontal Cholesky or
+    QR); ``general=True`` forces the latter (tested equal to the banded one)."""
 
     def __init__(self, layout: Layout, groups: list[FactorGroup], extra=None, general: bool = False,
-                 ordering: str = "colamd"):
+                 ordering: str = "chain"):
         self.layout = layout
         self.groups = [g for g in groups if len(g)]
         self.extra = extra if extra is not None and len(extra) else None
         self.general = bool(general) or self.extra is not None
-        if ordering not in ("colamd", "metis"):
-            raise ValueError(f"ordering must be 'colamd' or 'metis', got {ordering!r}")
+        if ordering not in ("chain", "colamd", "metis"):
+            raise ValueError(f"ordering must be 'chain', 'colamd' or 'metis', got {ordering!r}")
         self.ordering = ordering
 
     # -- evaluation ---------------------------------------------------------------------------
@@ -308,8 +308,12 @@ class Problem:
             else:
                 tgt, rows = np.zeros((len(grp), grp.dim, 2 * nb)), slice(None)
             idx = pair if is_dense else np.arange(len(grp))
+            n = len(idx)
+            # a run of consecutive pairs (most groups: one instance per keyframe): basic slicing, no copies
+            run = slice(int(idx[0]), int(idx[0]) + n) if n and idx[-1] - idx[0] == n - 1 else idx
             for blk, off in keys:
-                h = Hw[(blk, off)] * sw[:, None, None]
+                h = Hw[(blk, off)]
+                h *= sw[:, None, None]
                 c = off * nb + L.offset[blk]
                 d = BLOCK_DIMS[blk]
                 if last.any():                          # rare: shift the last-keyframe instance right
@@ -318,6 +322,8 @@ class Problem:
                         tgt[idx[i], rows, cc[i]:cc[i] + d] += h[i]
                     keep = ~last
                     tgt[idx[keep], rows, c:c + d] += h[keep]
+                elif len(keys) == len({(b, o) for b, o in keys}) and isinstance(run, slice):
+                    tgt[run, rows, c:c + d] += h
                 else:
                     tgt[idx, rows, c:c + d] += h
             if is_dense:
@@ -327,13 +333,36 @@ class Problem:
                 singles.append((pair, tgt, -rw))
         return P, bb, singles
 
+    def _eliminate(self, gfg, keys):
+        """Multifrontal elimination of ``gfg``. Ordering ``'chain'`` (default): the user's own variables
+        first, then the keyframes from the last to the first, so the root is the anchored first
+        keyframe -- with it gtsam's Cholesky accepts a long odometry chain, which it rejects as
+        indeterminate when the weakly determined far end becomes the root (COLAMD's choice; its rcond
+        check, notes P6): 2x faster than QR on 10k keyframes. ``'colamd'`` / ``'metis'``: gtsam's
+        orderings. Cholesky first, QR where gtsam declares the system indeterminate."""
+        import gtsam
+        if self.ordering == "chain":
+            order = gtsam.Ordering()
+            user = sorted(self.extra.user_dims) if self.extra is not None else []
+            for k in user + keys[::-1]:
+                order.push_back(k)
+        elif self.ordering == "metis":
+            order = gtsam.Ordering.MetisGaussianFactorGraph(gfg)
+        else:
+            order = gtsam.Ordering.ColamdGaussianFactorGraph(gfg)
+        try:
+            return gfg.eliminateMultifrontal(order)
+        except RuntimeError as e:
+            if "ndeterminate" not in str(e):
+                raise
+            return gfg.eliminateMultifrontal(order, gtsam.EliminateQR)
+
     def general_step(self, state: State, robust: bool = True):
         """One Gauss-Newton step by GTSAM: each keyframe's stacked variable is one gtsam key
         (``stack_key(k)``); own rows are one JacobianFactor per keyframe pair (:meth:`pair_blocks`), the
         extra factors come from gtsam's own linearisation with their smoother keys mapped to their
-        columns; eliminated with COLAMD / METIS ordering and multifrontal QR. (Larger variables of
-        several keyframes were measured slower: QR flops grow with the clique width.) Returns (delta
-        vector, {user key: its step})."""
+        columns; eliminated by :meth:`_eliminate`. (Larger variables of several keyframes were measured
+        slower: the flops grow with the clique width.) Returns (delta vector, {user key: its step})."""
         import gtsam
 
         from .keys import stack_key
@@ -354,11 +383,7 @@ class Problem:
         if self.extra is not None:
             for ks, blocks, b in self.extra.linear_factors(state, lambda k: (keys[k], 0, nb)):
                 _add_jacobian(gfg, ks, blocks, b)          # gtsam's b is already -r_w
-        order = (gtsam.Ordering.MetisGaussianFactorGraph(gfg) if self.ordering == "metis"
-                 else gtsam.Ordering.ColamdGaussianFactorGraph(gfg))
-        # QR: gtsam's Cholesky rejects the root clique of a long odometry chain as indeterminate (its rcond
-        # check; notes P6), measured on every 1000 s drive here, so it would only cost a failed attempt
-        vv = gfg.eliminateMultifrontal(order, gtsam.EliminateQR).optimize()
+        vv = self._eliminate(gfg, keys).optimize()
         delta = np.concatenate([vv.at(k) for k in keys])
         user = {k: vv.at(k) for k in self.extra.user_dims} if self.extra is not None else {}
         return delta, user

@@ -121,10 +121,22 @@ def test_loop_closure_and_user_gnss_factor_equal_gtsam_lm(short_drive):
     assert res.values().exists(L(0)) and "extra" in res.weights
 
 
+@pytest.fixture(scope="module")
+def stop_drive():
+    """40 s ending at a standstill: zero-velocity factors on both of the last two keyframes."""
+    r = simulate("drift", "suburbs", seed=1, duration_s=40)
+    return r.drive, run_og(r.drive)
+
+
 @pytest.mark.parametrize("robust", ["none", "cauchy", "gnc"])
-def test_general_path_equals_the_banded_fast_path(short_drive, robust):
-    drive, og = short_drive
+@pytest.mark.parametrize("which", ["short_drive", "stop_drive"])
+def test_general_path_equals_the_banded_fast_path(which, robust, request):
+    drive, og = request.getfixturevalue(which)
     m = build(drive, SmootherOptions(robust=robust), og=og)
+    if which == "stop_drive":   # a per-keyframe factor on keyframes K-1 and K (once collided in one row)
+        K = m.problem.layout.n_kf - 1
+        zv = next(g for g in m.problem.groups if g.name == "zero_velocity")
+        assert {K - 1, K} <= set(zv.kf.tolist())
     a = solve(m)
     b = solve(m, general=True)
     assert b.problem.general and not a.problem.general

@@ -301,36 +301,38 @@ class Problem:
         row = 0
         for grp, keys, Hw, rw, sw in parts:
             last = grp.kf >= K                          # on keyframe K alone: the last pair's right half
-            pair = np.where(last, K - 1, grp.kf)
             is_dense = len(grp) >= 0.05 * K
-            if is_dense:
-                tgt, rows = P, slice(row, row + grp.dim)
-            else:
-                tgt, rows = np.zeros((len(grp), grp.dim, 2 * nb)), slice(None)
-            idx = pair if is_dense else np.arange(len(grp))
-            n = len(idx)
-            # a run of consecutive pairs (most groups: one instance per keyframe): basic slicing, no copies
-            run = slice(int(idx[0]), int(idx[0]) + n) if n and idx[-1] - idx[0] == n - 1 else idx
-            for blk, off in keys:
-                h = Hw[(blk, off)]
+            for h in Hw.values():
                 h *= sw[:, None, None]
-                c = off * nb + L.offset[blk]
-                d = BLOCK_DIMS[blk]
-                if last.any():                          # rare: shift the last-keyframe instance right
-                    cc = np.where(last, nb + L.offset[blk], c)
-                    for i in np.flatnonzero(last):
-                        tgt[idx[i], rows, cc[i]:cc[i] + d] += h[i]
-                    keep = ~last
-                    tgt[idx[keep], rows, c:c + d] += h[keep]
-                elif len(keys) == len({(b, o) for b, o in keys}) and isinstance(run, slice):
-                    tgt[run, rows, c:c + d] += h
-                else:
-                    tgt[idx, rows, c:c + d] += h
             if is_dense:
-                bb[pair, rows] = -rw
+                # the instances on pairs 0..K-1 fill the shared rows; one on keyframe K would collide
+                # with the instance on keyframe K-1 in the same rows, so it becomes a single of its own
+                inner = np.flatnonzero(~last)
+                idx = grp.kf[inner]
+                n = len(idx)
+                # a run of consecutive pairs (most groups: one instance per keyframe): basic slicing
+                run = slice(int(idx[0]), int(idx[0]) + n) if n and idx[-1] - idx[0] == n - 1 else idx
+                rows = slice(row, row + grp.dim)
+                distinct = len(keys) == len(set(keys))
+                for blk, off in keys:
+                    c = off * nb + L.offset[blk]
+                    h = Hw[(blk, off)] if n == len(grp) else Hw[(blk, off)][inner]
+                    P[run if distinct else idx, rows, c:c + BLOCK_DIMS[blk]] += h
+                bb[idx, rows] = -rw[inner]
                 row += grp.dim
+                sel = np.flatnonzero(last)
             else:
-                singles.append((pair, tgt, -rw))
+                sel = np.arange(len(grp))
+            if len(sel):
+                pair = np.where(last[sel], K - 1, grp.kf[sel])
+                tgt = np.zeros((len(sel), grp.dim, 2 * nb))
+                end = last[sel]                         # on keyframe K: the right half (offset 0)
+                for blk, off in keys:
+                    c, d = off * nb + L.offset[blk], BLOCK_DIMS[blk]
+                    h = Hw[(blk, off)][sel]
+                    tgt[~end, :, c:c + d] += h[~end]
+                    tgt[end, :, nb + L.offset[blk]:nb + L.offset[blk] + d] += h[end]
+                singles.append((pair, tgt, -rw[sel]))
         return P, bb, singles
 
     def _eliminate(self, gfg, keys):
@@ -357,20 +359,18 @@ class Problem:
                 raise
             return gfg.eliminateMultifrontal(order, gtsam.EliminateQR)
 
-    def general_step(self, state: State, robust: bool = True):
-        """One Gauss-Newton step by GTSAM: each keyframe's stacked variable is one gtsam key
-        (``stack_key(k)``); own rows are one JacobianFactor per keyframe pair (:meth:`pair_blocks`), the
-        extra factors come from gtsam's own linearisation with their smoother keys mapped to their
-        columns; eliminated by :meth:`_eliminate`. (Larger variables of several keyframes were measured
-        slower: the flops grow with the clique width.) Returns (delta vector, {user key: its step})."""
+    def linear_graph(self, state: State, robust: bool = True):
+        """The whitened linear system at ``state`` as a ``gtsam.GaussianFactorGraph``: one
+        JacobianFactor per keyframe pair on the stacked keys ``stack_key(k)`` (:meth:`pair_blocks`),
+        one per single, and the extra factors from gtsam's own linearisation with their smoother keys
+        mapped to their columns. Returns (graph, stacked keys)."""
         import gtsam
 
         from .keys import stack_key
-        L = self.layout
-        nb = L.nb
+        nb = self.layout.nb
         P, bb, singles = self.pair_blocks(state, robust)
         K, R = bb.shape
-        keys = (stack_key(0) + np.arange(L.n_kf)).tolist()   # Symbol(c, k) = c << 56 | k
+        keys = (stack_key(0) + np.arange(self.layout.n_kf)).tolist()   # Symbol(c, k) = c << 56 | k
         gfg = gtsam.GaussianFactorGraph()
         unit = gtsam.noiseModel.Unit.Create(R)
         Pl, Pr = np.ascontiguousarray(P[:, :, :nb]), np.ascontiguousarray(P[:, :, nb:])
@@ -383,6 +383,12 @@ class Problem:
         if self.extra is not None:
             for ks, blocks, b in self.extra.linear_factors(state, lambda k: (keys[k], 0, nb)):
                 _add_jacobian(gfg, ks, blocks, b)          # gtsam's b is already -r_w
+        return gfg, keys
+
+    def general_step(self, state: State, robust: bool = True):
+        """One Gauss-Newton step by GTSAM: :meth:`linear_graph` eliminated by :meth:`_eliminate`. (Larger variables of several keyframes were measured
+        slower: the flops grow with the clique width.) Returns (delta vector, {user key: its step})."""
+        gfg, keys = self.linear_graph(state, robust)
         vv = self._eliminate(gfg, keys).optimize()
         delta = np.concatenate([vv.at(k) for k in keys])
         user = {k: vv.at(k) for k in self.extra.user_dims} if self.extra is not None else {}
@@ -491,7 +497,8 @@ class Problem:
             if not np.all(np.isfinite(vec)):
                 raise FloatingPointError("smoother: non-finite Gauss-Newton step")
             info.iterations += 1
-            if np.abs(vec).max(initial=0.0) < step_tol and not isinstance(delta, tuple):
+            user = delta[1].values() if isinstance(delta, tuple) else ()
+            if max([np.abs(vec).max(initial=0.0)] + [np.abs(u).max(initial=0.0) for u in user]) < step_tol:
                 info.converged = True                  # at the optimum to the step tolerance
                 break
             alpha, accepted = 1.0, False
@@ -602,24 +609,8 @@ class Problem:
     def _gtsam_marginals(self, state: State) -> np.ndarray:
         """Marginal covariances of the stacked keyframe variables by ``gtsam.Marginals`` (any structure)."""
         import gtsam
-
-        from .keys import stack_key
-        L = self.layout
-        nb = L.nb
-        P, bb, singles = self.pair_blocks(state)
-        K, R = bb.shape
-        keys = (stack_key(0) + np.arange(L.n_kf)).tolist()
-        gfg = gtsam.GaussianFactorGraph()
-        unit = gtsam.noiseModel.Unit.Create(R)
-        for k in range(K):
-            gfg.add(keys[k], np.ascontiguousarray(P[k, :, :nb]), keys[k + 1], np.ascontiguousarray(P[k, :, nb:]),
-                    bb[k], unit)
-        for pair, rows, b in singles:
-            u = gtsam.noiseModel.Unit.Create(b.shape[1])
-            for i, p in enumerate(pair.tolist()):
-                gfg.add(keys[p], rows[i, :, :nb], keys[p + 1], rows[i, :, nb:], b[i], u)
-        for ks, blocks, b in self.extra.linear_factors(state, lambda k: (keys[k], 0, nb)):
-            _add_jacobian(gfg, ks, blocks, b)
+        gfg, keys = self.linear_graph(state)
+        nb = self.layout.nb
         zero = gtsam.VectorValues()
         for k in keys:
             zero.insert(k, np.zeros(nb))

@@ -200,7 +200,41 @@ def measured_noise(opt: SmootherOptions, drive: Drive, steps: OdometrySteps) -> 
     return opt, notes
 
 
+@dataclass
+class _Ctx:
+    """What every sensor's factor groups need: the drive, its steps, options, keyframes, preintegration."""
+    drive: Drive
+    steps: OdometrySteps
+    opt: SmootherOptions
+    kf: np.ndarray
+    stamps: np.ndarray
+    pre: P.Preintegrated
+    init: State
+    still: np.ndarray
+    use_V: bool
+    use_U: bool
+    redundant: bool
+
+    @property
+    def K(self) -> int:
+        return len(self.pre)
+
+    @property
+    def idx(self) -> np.ndarray:
+        return np.arange(self.K)
+
+    @property
+    def robust(self):
+        return self.opt.robust if self.opt.robust != "none" else None
+
+    @property
+    def T_gw(self) -> np.ndarray:
+        return np.asarray(self.drive.calib.T_gt_wheel, float).copy()
+
+
 def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | None = None) -> Model:
+    """The drive's keyframes, preintegration, start values and factor groups (one function per sensor
+    below: wheel+gyro, gyro bias, accelerometer or motion prior, slip, GNSS, gauge)."""
     opt, notes = resolve_options(options or SmootherOptions(), steps)
     opt, noise_notes = measured_noise(opt, drive, steps)
     notes = noise_notes + notes
@@ -219,8 +253,7 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
     pre = P.preintegrate(steps.d, steps.dtheta_raw, steps.dt, steps.bias, kf, noise=noise)
     K = len(pre)
     stamps = steps.stamps[kf]
-    T_gw = np.asarray(drive.calib.T_gt_wheel, float)
-    T_wg = se2.inverse(T_gw)
+    T_wg = se2.inverse(np.asarray(drive.calib.T_gt_wheel, float))
 
     use_V = bool(opt.accel or opt.motion_prior)
     use_U = bool(opt.slip_state and red)
@@ -230,108 +263,125 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
 
     # start values: OG (the preintegrated chain) in the GT frame
     init = State.zeros(K + 1)
-    Xw = pre.chain()                                   # wheel frame, odom world = first wheel pose
-    init.X = se2.compose(Xw, T_wg)
+    init.X = se2.compose(pre.chain(), T_wg)              # wheel frame chain, odom world = first wheel pose
     init.B = np.concatenate([pre.b_ref, pre.b_ref[-1:]])
     if use_V:
         tk = (stamps - stamps[0]) * 1e-9
         vw = np.gradient(init.X[:, :2], tk, axis=0) if K > 1 else np.zeros((K + 1, 2))
         init.V = se2.rotate(-init.X[:, 2], vw)
 
-    still = _still_intervals(steps.still, kf)
-    robust = opt.robust if opt.robust != "none" else None
-    groups = []
-    idx = np.arange(K)
-    T_gw_c = T_gw.copy()
-
-    # -- wheel + gyro ---------------------------------------------------------------------------
-    wheel_robust = opt.robust if (not use_U and red and opt.robust != "none") else None
-    groups.append(_group("wheel", 3, idx, partial(_wheel_fn, T_gw=T_gw_c, use_U=use_U), _sqrt_info(pre.cov),
-                         wheel_robust, opt, dT=pre.dT, J_b=pre.J_b, J_slip=pre.J_slip, b_ref=pre.b_ref))
-
-    # -- gyro bias -------------------------------------------------------------------------------
-    if not opt.fix_bias:
-        sig_rw = opt.sigma_bias_rw * np.sqrt(np.maximum(pre.duration, 1e-6))
-        groups.append(_group("bias_rw", 1, idx, partial(_between_fn, block="B"), (1.0 / sig_rw)[:, None, None],
-                             None, opt))
-        groups.append(_group("bias_prior", 1, [0], partial(_prior_fn, block="B"), np.full((1, 1, 1), 1.0 / opt.sigma_bias0),
-                             None, opt, target=init.B[:1, None]))
-        if opt.zupt and still.any():
-            si = np.flatnonzero(still)
-            T = pre.duration[si]
-            rate = np.add.reduceat(steps.dtheta_raw, kf[:-1])[si] / np.maximum(T, 1e-9)  # gyro = bias at rest
-            # a standstill is a measurement that can be wrong (a missed slide): robust, like the slip prior
-            groups.append(_group("zero_rate", 1, si, partial(_prior_fn, block="B"),
-                                 (np.sqrt(np.maximum(T, 1e-9)) / opt.sigma_gyro)[:, None, None], robust, opt,
-                                 target=rate[:, None]))
-
-    # -- accelerometer / motion prior --------------------------------------------------------------
+    c = _Ctx(drive, steps, opt, kf, stamps, pre, init, _still_intervals(steps.still, kf), use_V, use_U, bool(red))
+    groups = _wheel_groups(c) + _bias_groups(c)
     acc = None
     if use_V:
-        if opt.accel:
-            a = steps.alignment.accel_gt            # gravity, tilt and axes removed, GT frame
-            tg = (drive.imu.stamps - steps.stamps[0]).astype(float)
-            ts = (steps.stamps - steps.stamps[0]).astype(float)
-            f = np.column_stack([np.interp(ts, tg, a[:, 0]), np.interp(ts, tg, a[:, 1])])
-            acc = imu2d.preintegrate_accel(steps.dtheta_raw, steps.dt, f, kf, b_lin=pre.b_lin,
-                                           sigma_a=opt.sigma_accel)
-        else:
-            acc = imu2d.motion_prior(pre.duration, opt.motion_q)
-        groups.append(_group("accel" if opt.accel else "motion_prior", 4, idx,
-                             partial(_accel_fn, with_bias=bool(opt.accel)), _sqrt_info(acc.cov), None, opt,
-                             **{f: getattr(acc, f) for f in ("dv", "dp", "Jv_a", "Jp_a", "Jv_b", "Jp_b", "b_ref",
-                                                            "a_ref", "duration")}))
-        groups.append(_group("velocity_prior", 2, [0], partial(_prior_fn, block="V"), _diag_sqrt_info(1, [10.0, 10.0]),
-                             None, opt, target=init.V[:1]))
-        if opt.accel:
-            sig = opt.sigma_accel_bias_rw * np.sqrt(np.maximum(pre.duration, 1e-6))
-            groups.append(_group("accel_bias_rw", 2, idx, partial(_between_fn, block="A"),
-                                 np.eye(2)[None] / sig[:, None, None], None, opt))
-            groups.append(_group("accel_bias_prior", 2, [0], partial(_prior_fn, block="A"),
-                                 _diag_sqrt_info(1, [opt.sigma_accel_bias0] * 2), None, opt, target=np.zeros((1, 2))))
-        # non-holonomic: lateral velocity of the wheel point (= the slip state U_lat when there is one)
-        if opt.nhc:
-            yaw_rate = steps.alignment.yaw_rate if steps.alignment is not None else drive.imu.yaw_rate
-            w_kf = np.interp((stamps - drive.imu.stamps[0]).astype(float),
-                             (drive.imu.stamps - drive.imu.stamps[0]).astype(float), yaw_rate)
-            groups.append(_group("nhc", 1, idx, partial(_nhc_fn, T_gw=T_gw_c, use_U=use_U),
-                                 np.full((K, 1, 1), 1.0 / opt.sigma_nhc),
-                                 None if use_U else (opt.robust if opt.robust != "none" else None), opt,
-                                 omega=w_kf[:-1]))
-        if opt.zupt and still.any():
-            si = np.flatnonzero(still)
-            zk = np.unique(np.concatenate([si, si + 1]))
-            groups.append(_group("zero_velocity", 2, zk, partial(_prior_fn, block="V"),
-                                 _diag_sqrt_info(len(zk), [opt.sigma_zupt] * 2), robust, opt,
-                                 target=np.zeros((len(zk), 2))))
+        acc, g = _accel_groups(c)
+        groups += g
+    groups += _slip_groups(c) + _gnss_groups(c) + _gauge_groups(c)
+    return Model(drive, steps, opt, kf, stamps, pre, acc, Problem(layout, groups), init, red, c.still, notes)
 
-    # -- slip ------------------------------------------------------------------------------------
-    if use_U:
-        groups.append(_group("slip", 2, idx, partial(_prior_fn, block="U"), _diag_sqrt_info(K, [opt.sigma_slip] * 2),
-                             opt.robust if opt.robust != "none" else None, opt, target=np.zeros((K, 2))))
-        groups.append(_group("slip_last", 2, [K], partial(_prior_fn, block="U"),
-                             _diag_sqrt_info(1, [opt.sigma_slip] * 2), None, opt, target=np.zeros((1, 2))))
 
-    # -- GNSS --------------------------------------------------------------------------------------
+def _wheel_groups(c: _Ctx) -> list[FactorGroup]:
+    """Preintegrated wheel + gyro motion (X_i, X_j, B_i, U_i); robust itself only without a slip state."""
+    opt, pre = c.opt, c.pre
+    wheel_robust = opt.robust if (not c.use_U and c.redundant and opt.robust != "none") else None
+    return [_group("wheel", 3, c.idx, partial(_wheel_fn, T_gw=c.T_gw, use_U=c.use_U), _sqrt_info(pre.cov),
+                   wheel_robust, opt, dT=pre.dT, J_b=pre.J_b, J_slip=pre.J_slip, b_ref=pre.b_ref)]
+
+
+def _bias_groups(c: _Ctx) -> list[FactorGroup]:
+    """Gyro bias: random walk, a prior at OG's initial estimate, zero-rate at standstill (robust)."""
+    opt, pre = c.opt, c.pre
+    if opt.fix_bias:
+        return []
+    sig_rw = opt.sigma_bias_rw * np.sqrt(np.maximum(pre.duration, 1e-6))
+    out = [_group("bias_rw", 1, c.idx, partial(_between_fn, block="B"), (1.0 / sig_rw)[:, None, None], None, opt),
+           _group("bias_prior", 1, [0], partial(_prior_fn, block="B"), np.full((1, 1, 1), 1.0 / opt.sigma_bias0),
+                  None, opt, target=c.init.B[:1, None])]
+    if opt.zupt and c.still.any():
+        si = np.flatnonzero(c.still)
+        T = pre.duration[si]
+        rate = np.add.reduceat(c.steps.dtheta_raw, c.kf[:-1])[si] / np.maximum(T, 1e-9)  # gyro = bias at rest
+        # a standstill is a measurement that can be wrong (a missed slide): robust, like the slip prior
+        out.append(_group("zero_rate", 1, si, partial(_prior_fn, block="B"),
+                          (np.sqrt(np.maximum(T, 1e-9)) / opt.sigma_gyro)[:, None, None], c.robust, opt,
+                          target=rate[:, None]))
+    return out
+
+
+def _accel_groups(c: _Ctx):
+    """Accelerometer preintegration (or the motion prior) with its bias, the non-holonomic constraint and
+    zero velocity at standstill. Returns (the accelerometer preintegration, groups)."""
+    opt, pre, drive, steps = c.opt, c.pre, c.drive, c.steps
+    if opt.accel:
+        a = steps.alignment.accel_gt            # gravity, tilt and axes removed, GT frame
+        tg = (drive.imu.stamps - steps.stamps[0]).astype(float)
+        ts = (steps.stamps - steps.stamps[0]).astype(float)
+        f = np.column_stack([np.interp(ts, tg, a[:, 0]), np.interp(ts, tg, a[:, 1])])
+        acc = imu2d.preintegrate_accel(steps.dtheta_raw, steps.dt, f, c.kf, b_lin=pre.b_lin, sigma_a=opt.sigma_accel)
+    else:
+        acc = imu2d.motion_prior(pre.duration, opt.motion_q)
+    out = [_group("accel" if opt.accel else "motion_prior", 4, c.idx, partial(_accel_fn, with_bias=bool(opt.accel)),
+                  _sqrt_info(acc.cov), None, opt,
+                  **{f: getattr(acc, f) for f in ("dv", "dp", "Jv_a", "Jp_a", "Jv_b", "Jp_b", "b_ref", "a_ref",
+                                                 "duration")}),
+           _group("velocity_prior", 2, [0], partial(_prior_fn, block="V"), _diag_sqrt_info(1, [10.0, 10.0]), None,
+                  opt, target=c.init.V[:1])]
+    if opt.accel:
+        sig = opt.sigma_accel_bias_rw * np.sqrt(np.maximum(pre.duration, 1e-6))
+        out.append(_group("accel_bias_rw", 2, c.idx, partial(_between_fn, block="A"), np.eye(2)[None] / sig[:, None, None],
+                          None, opt))
+        out.append(_group("accel_bias_prior", 2, [0], partial(_prior_fn, block="A"),
+                          _diag_sqrt_info(1, [opt.sigma_accel_bias0] * 2), None, opt, target=np.zeros((1, 2))))
+    # non-holonomic: lateral velocity of the wheel point (= the slip state U_lat when there is one)
+    if opt.nhc:
+        yaw_rate = steps.alignment.yaw_rate if steps.alignment is not None else drive.imu.yaw_rate
+        w_kf = np.interp((c.stamps - drive.imu.stamps[0]).astype(float),
+                         (drive.imu.stamps - drive.imu.stamps[0]).astype(float), yaw_rate)
+        out.append(_group("nhc", 1, c.idx, partial(_nhc_fn, T_gw=c.T_gw, use_U=c.use_U),
+                          np.full((c.K, 1, 1), 1.0 / opt.sigma_nhc), None if c.use_U else c.robust, opt,
+                          omega=w_kf[:-1]))
+    if opt.zupt and c.still.any():
+        si = np.flatnonzero(c.still)
+        zk = np.unique(np.concatenate([si, si + 1]))
+        out.append(_group("zero_velocity", 2, zk, partial(_prior_fn, block="V"),
+                          _diag_sqrt_info(len(zk), [opt.sigma_zupt] * 2), c.robust, opt, target=np.zeros((len(zk), 2))))
+    return acc, out
+
+
+def _slip_groups(c: _Ctx) -> list[FactorGroup]:
+    """The robust zero prior on the slip velocity: an interval whose wheel disagrees gets a low weight."""
+    if not c.use_U:
+        return []
+    K, opt = c.K, c.opt
+    return [_group("slip", 2, c.idx, partial(_prior_fn, block="U"), _diag_sqrt_info(K, [opt.sigma_slip] * 2),
+                   c.robust, opt, target=np.zeros((K, 2))),
+            _group("slip_last", 2, [K], partial(_prior_fn, block="U"), _diag_sqrt_info(1, [opt.sigma_slip] * 2),
+                   None, opt, target=np.zeros((1, 2)))]
+
+
+def _gnss_groups(c: _Ctx) -> list[FactorGroup]:
+    """GNSS position fixes (Huber by default) and velocity fixes (with a velocity state)."""
+    opt, out = c.opt, []
     if opt.gnss is not None:
         g_st, g_xy, g_sig = opt.gnss
-        gk, first = _nearest_keyframes(np.asarray(g_st, np.int64), stamps)
-        z = np.asarray(g_xy, float)[first]
-        groups.append(_group("gnss", 2, gk, partial(_gnss_fn, lever=np.asarray(opt.gnss_lever, float)),
-                             _diag_sqrt_info(len(gk), [float(g_sig)] * 2),
-                             opt.gnss_robust if opt.gnss_robust != "none" else None, opt, z=z))
-
-    if opt.gnss_velocity is not None and use_V:
+        gk, first = _nearest_keyframes(np.asarray(g_st, np.int64), c.stamps)
+        out.append(_group("gnss", 2, gk, partial(_gnss_fn, lever=np.asarray(opt.gnss_lever, float)),
+                          _diag_sqrt_info(len(gk), [float(g_sig)] * 2),
+                          opt.gnss_robust if opt.gnss_robust != "none" else None, opt,
+                          z=np.asarray(g_xy, float)[first]))
+    if opt.gnss_velocity is not None and c.use_V:
         v_st, v_w, v_sig = opt.gnss_velocity
-        vk, first = _nearest_keyframes(np.asarray(v_st, np.int64), stamps)
-        groups.append(_group("gnss_velocity", 2, vk, _gnss_velocity_fn, _diag_sqrt_info(len(vk), [float(v_sig)] * 2),
-                             opt.gnss_velocity_robust if opt.gnss_velocity_robust != "none" else None, opt,
-                             z=np.asarray(v_w, float)[first]))
+        vk, first = _nearest_keyframes(np.asarray(v_st, np.int64), c.stamps)
+        out.append(_group("gnss_velocity", 2, vk, _gnss_velocity_fn, _diag_sqrt_info(len(vk), [float(v_sig)] * 2),
+                          opt.gnss_velocity_robust if opt.gnss_velocity_robust != "none" else None, opt,
+                          z=np.asarray(v_w, float)[first]))
+    return out
 
-    # -- gauge: the first pose ------------------------------------------------------------------
-    groups.append(_group("pose_prior", 3, [0], _pose_prior_fn, _diag_sqrt_info(1, [1e-6, 1e-6, 1e-7]), None, opt,
-                         target=init.X[:1]))
-    return Model(drive, steps, opt, kf, stamps, pre, acc, Problem(layout, groups), init, red, still, notes)
+
+def _gauge_groups(c: _Ctx) -> list[FactorGroup]:
+    """The gauge: a tight prior on the first pose (odometry has no absolute frame)."""
+    return [_group("pose_prior", 3, [0], _pose_prior_fn, _diag_sqrt_info(1, [1e-6, 1e-6, 1e-7]), None, c.opt,
+                   target=c.init.X[:1])]
 
 
 # ----------------------------------------------------------------------------- factor functions

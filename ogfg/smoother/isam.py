@@ -513,7 +513,7 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
 def smooth_incremental(drive: Drive, options: SmootherOptions | None = None, og: OGResult | None = None,
                        update_every: int = 10, refresh_window: int = 100, relin_tol: float = 0.05,
                        refresh_every: int = 30, fixed_lag_s: float | None = None, final_passes: int = 50,
-                       final_tol: float = 1e-3, final_theta_tol: float = 1e-8,
+                       final_tol: float = 1e-4, final_theta_tol: float = 1e-8,
                        bias_params: BiasParams | None = None, covariances: bool = True,
                        isam_params: gtsam.ISAM2Params | None = None) -> SmootherResult:
     """Smooth a drive incrementally with iSAM2; returns a :class:`SmootherResult` like :func:`smooth`.

@@ -59,6 +59,10 @@ def test_drift_walkthrough_runs(tmp_path):
     assert m and float(m.group(2)) < 0.2 * float(m.group(1))
     m = re.search(r"slip flags: precision ([\d.]+), recall ([\d.]+)", text)
     assert m and float(m.group(1)) > 0.7 and float(m.group(2)) > 0.7
+    # section 8: a loop closure and a user GNSS factor, ogfg's solve == gtsam LM on the same graph
+    m = re.search(r"max \|position difference\|: ([\d.e+-]+) m", text)
+    assert m and float(m.group(1)) <= 1e-6
+    assert "extra factors: 3" in text
 
 
 def test_real_recording_runs(tmp_path):

@@ -339,7 +339,7 @@ def cmd_demo(args):
         with progress.stage("simulating"):
             name = f"sim-{d['scenario']}-{d['route']}-seed{args.seed}"
             seq = simulate_to_folder(out=Path(tmp) / name, seed=args.seed, **d)
-        drive, res, outputs = run_smooth_on_folder(seq, out, plots=False)
+        drive, res, outputs = run_smooth_on_folder(seq, out)
         rows = _finish_run(args, drive, outputs, result=res,
                            sources={"input": f"a simulated drive, not kept ({sim_cmd} writes it again)"})
     print(R.format_table(rows))
@@ -488,7 +488,7 @@ def cmd_smooth(args):
     opt = SmootherOptions(keyframe_period_s=args.keyframe, robust=args.robust, accel=accel,
                           motion_prior=False if args.no_motion_prior else None, nhc=not args.no_nhc, slip_state=not args.no_slip_state, fix_bias=args.fix_bias)
     drive, res, outputs = run_smooth_on_folder(args.seq_dir, args.out, opt, calib=args.calib, gyro=args.gyro,
-                                               bias_params=_bias_params(args), plots=False,
+                                               bias_params=_bias_params(args),
                                                incremental=args.isam2, gnss_sigma=args.gnss_from_gt,
                                                gnss_velocity_sigma=args.gnss_vel_from_gt,
                                                corrections=_corrections(args), **_bag_options(args))

@@ -20,7 +20,7 @@ import gtsam
 import numpy as np
 
 from .keys import KEY
-from .problem import BLOCK_DIMS, FactorGroup, Layout, State
+from .problem import FactorGroup, Layout, State
 
 
 def key_pattern(group: FactorGroup, layout: Layout, state: State) -> list[tuple[str, int]]:
@@ -75,7 +75,3 @@ def custom_factors(group: FactorGroup, layout: Layout, state: State) -> list:
             nm = gtsam.noiseModel.Robust.Create(group.robust, nm)
         out.append(gtsam.CustomFactor(nm, keys, _error_function(group, i, pattern, state)))
     return out
-
-
-def dims(pattern) -> list[int]:
-    return [BLOCK_DIMS[b] for b, _ in pattern]

@@ -68,13 +68,14 @@ def to_world_of_og(drive: Drive, og, gnss, velocity: bool = False):
 
 
 def run_smooth_on_folder(seq_dir, out_dir, options: SmootherOptions | None = None, calib=None, gyro="auto",
-                         bias_params=None, plots=True, incremental=False, gnss_sigma=None, gnss_seed=0,
+                         bias_params=None, incremental=False, gnss_sigma=None, gnss_seed=0,
                          gnss_velocity_sigma=None, corrections=None, **reader_options
                          ) -> tuple[Drive, SmootherResult, object]:
     """The ``ogfg smooth`` job. OG and the smoothed estimate are scored by the same function on the
     same reference (:func:`ogfg.pipeline.evaluate`); consistency warnings (smoothed worse than OG,
     NEES far from its expectation) join the reader's and the checks' in the report.
     ``corrections``: gyro_scale / imu_time_offset_s / encoder_time_offset_s (:mod:`ogfg.checks`).
+    Figures: :func:`ogfg.figures.run_figures` (the CLI calls it after the job).
     Returns (drive, result, outputs)."""
     from ..pipeline import METRIC_KEYS, evaluate, read_checked, write_outputs
     from . import outputs as O
@@ -110,30 +111,9 @@ def run_smooth_on_folder(seq_dir, out_dir, options: SmootherOptions | None = Non
         extra["og"] = {k: og_m[k] for k in METRIC_KEYS if k in og_m}
     consistency = O.consistency_warnings(res, ev_og, ev_sm, extra)
     res.report.extend(consistency)
-    outputs = write_outputs(drive, res.trajectory, out, label="smoothed", extra_metrics=extra, plots=plots,
+    outputs = write_outputs(drive, res.trajectory, out, label="smoothed", extra_metrics=extra, plots=False,
                             warnings=check_warnings + og.warnings + consistency, evaluated=ev_sm)
     outputs.files.update(O.write_tables(res, out))
-    if plots:
-        from .. import plots as P
-        if ref is not None:
-            est_sm = ev_sm[1]
-            outputs.files["trajectory_png"] = P.plot_trajectories(
-                out / "trajectory.png", ref, {"OG": est_og, "smoothed": est_sm},
-                title=f"{drive.sequence}: OG vs smoothed vs ground truth")
-            if outputs.metrics is not None:
-                outputs.files["segments_png"] = P.plot_segment_errors(
-                    out / "segment_errors.png", {"OG": og_m, "smoothed": outputs.metrics},
-                    title=f"{drive.sequence}: KITTI-style segment errors")
-        outputs.files["slip_png"] = O.plot_slip_timeline(out / "slip.png", res,
-                                                        title=f"{drive.sequence}: slip weights and estimates")
-        sig = res.block_sigma("B")
-        tr = drive.truth
-        truth_b = None
-        if tr and "gyro_bias" in tr:
-            gb = np.asarray(tr["gyro_bias"])
-            truth_b = (tr["stamps"], gb[:, 2] if gb.ndim == 2 else gb)
-        outputs.files["bias_png"] = P.plot_bias(out / "bias.png", res.model.stamps, res.state.B,
-                                                None if sig is None else sig[:, 0], truth_b)
     (out / "smoother_report.txt").write_text("\n".join(res.report) + "\n")
     if outputs.metrics is not None:
         (out / "metrics.json").write_text(json.dumps(outputs.metrics, indent=2, default=_default) + "\n")

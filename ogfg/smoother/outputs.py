@@ -303,35 +303,3 @@ def smoother_metrics(result: SmootherResult, est_wheel) -> dict:
     if n is not None:
         out["nees"] = n
     return out
-
-
-def plot_slip_timeline(path, result: SmootherResult, title=""):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from ..slip import _shade
-
-    cols = slip_table(result)
-    t = cols["t_s"]
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    a1.plot(t, cols["weight"], "C0-", lw=0.8, label="slip-prior weight")
-    a1.axhline(0.5, color="k", lw=0.6, ls="--", label="flag threshold")
-    a1.set_ylabel("weight")
-    a1.set_ylim(-0.05, 1.05)
-    a2.plot(t, cols["slip_long_mps"], "C1-", lw=0.8, label="estimated forward slip")
-    a2.plot(t, cols["slip_lat_mps"], "C2-", lw=0.8, label="estimated lateral slip")
-    if "true_flag" in cols:
-        for a in (a1, a2):
-            _shade(a, t, cols["true_flag"].astype(bool), "C3", "true slip")
-        a2.plot(t, cols["true_slip_long_mps"], "C1:", lw=0.8, label="true forward slip")
-        a2.plot(t, cols["true_slip_lat_mps"], "C2:", lw=0.8, label="true lateral slip")
-    a2.set_ylabel("slip velocity [m/s]")
-    a2.set_xlabel("time [s]")
-    for a in (a1, a2):
-        a.grid(alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
-    a1.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)

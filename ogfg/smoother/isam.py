@@ -197,7 +197,8 @@ class _Group:
 
     def turned(self, sel, state: State) -> np.ndarray:
         """(n,) largest |theta - theta_lin| of the instances' keyframes [rad]: in this chart a factor's
-        Jacobian depends on the headings alone (rotations), so this says how stale its slope is."""
+        Jacobian depends on the headings (rotations; the heading column also on the keyframes'
+        relative position, which moves far less), so this says how stale its slope is."""
         if len(sel) == 0 or "X" not in self.keymap.where:
             return np.zeros(len(sel))
         D, o = self.keymap.dim, self.keymap.where["X"] + 2
@@ -513,7 +514,7 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
 def smooth_incremental(drive: Drive, options: SmootherOptions | None = None, og: OGResult | None = None,
                        update_every: int = 10, refresh_window: int = 100, relin_tol: float = 0.05,
                        refresh_every: int = 30, fixed_lag_s: float | None = None, final_passes: int = 50,
-                       final_tol: float = 1e-4, final_theta_tol: float = 1e-8,
+                       final_tol: float = 1e-4, final_theta_tol: float = 1e-9,
                        bias_params: BiasParams | None = None, covariances: bool = True,
                        isam_params: gtsam.ISAM2Params | None = None) -> SmootherResult:
     """Smooth a drive incrementally with iSAM2; returns a :class:`SmootherResult` like :func:`smooth`.
@@ -524,7 +525,9 @@ def smooth_incremental(drive: Drive, options: SmootherOptions | None = None, og:
     relinearised. At the end: at most ``final_passes`` passes relinearise the instances of the whole
     drive whose model is off by more than ``final_tol`` [sigma] or whose headings turned by more than
     ``final_theta_tol`` [rad] since their linearisation, until none is (``info.converged``; 0 passes:
-    the online estimate). ``isam_params``: default :func:`default_isam_params` (QR).
+    the online estimate). The heading tolerance sets how close the end gets to the batch optimum: a
+    slope stale by 1e-8 rad moved the end 1.5e-6 m over a 1000 s drive, 1e-9 rad 3e-7 m
+    (``experiments/bench_graph.py``). ``isam_params``: default :func:`default_isam_params` (QR).
 
     ``fixed_lag_s``: run ``gtsam.IncrementalFixedLagSmoother`` with this lag [s] instead (bounded
     cost per update, for online use). The returned state then holds, per keyframe, its **fixed-lag

@@ -390,7 +390,7 @@ class Problem:
         slower: the flops grow with the clique width.) Returns (delta vector, {user key: its step})."""
         gfg, keys = self.linear_graph(state, robust)
         vv = self._eliminate(gfg, keys).optimize()
-        delta = np.concatenate([vv.at(k) for k in keys])
+        delta = np.asarray(vv.vector(keys)).reshape(-1)
         user = {k: vv.at(k) for k in self.extra.user_dims} if self.extra is not None else {}
         return delta, user
 

@@ -21,3 +21,20 @@ def husky_bag():
     if not HUSKY_BAG.is_file():
         pytest.skip(f"shared ROS bag not found at {HUSKY_BAG}")
     return HUSKY_BAG
+
+
+def perturbed(state, seed: int = 0, slip_sigma: float = 0.1):
+    """A copy of a smoother State moved off its values (pose on the right, 1e-2; velocity 0.1 m/s;
+    gyro bias 1e-4 rad/s; accel bias 0.01 m/s^2; slip ``slip_sigma`` m/s): a point where every
+    factor's residual and Jacobian are non-trivial."""
+    import numpy as np
+
+    from factors import se2
+    rng = np.random.default_rng(seed)
+    s = state.copy()
+    s.X = se2.compose(s.X, se2.exp(rng.normal(0, 1e-2, s.X.shape)))
+    s.V += rng.normal(0, 0.1, s.V.shape)
+    s.B += rng.normal(0, 1e-4, s.B.shape)
+    s.A += rng.normal(0, 0.01, s.A.shape)
+    s.U += rng.normal(0, slip_sigma, s.U.shape)
+    return s

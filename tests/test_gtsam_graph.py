@@ -3,6 +3,7 @@ factors in the solve, GTSAM's elimination, gtsam's LM on the same graph gives th
 import gtsam
 import numpy as np
 import pytest
+from conftest import perturbed
 from gtsam.symbol_shorthand import L, X
 
 from factors import se2
@@ -36,13 +37,7 @@ def test_custom_factors_are_the_vectorised_factors(short_drive):
     gt = drive.gt.trajectory
     gnss = (gt.stamps[::200], gt.xy[::200], 2.0)
     m = build(drive, SmootherOptions(robust="cauchy", gnss=gnss), og=og)
-    rng = np.random.default_rng(0)
-    s = m.init.copy()
-    s.X = se2.compose(s.X, se2.exp(rng.normal(0, 1e-2, s.X.shape)))
-    s.V += rng.normal(0, 0.1, s.V.shape)
-    s.B += rng.normal(0, 1e-4, s.B.shape)
-    s.A += rng.normal(0, 0.01, s.A.shape)
-    s.U += rng.normal(0, 0.05, s.U.shape)
+    s = perturbed(m.init, slip_sigma=0.05)
     lay = m.problem.layout
     v = state_values(s, lay)
     seen = set()

@@ -11,7 +11,7 @@ from ogfg.smoother import SmootherOptions, build_model, smooth
 from ogfg.smoother.outputs import flag_scores, interval_labels
 from ogfg.smoother.problem import Layout
 
-from conftest import BOREAS_SEQ
+from conftest import BOREAS_SEQ, perturbed
 
 
 def _t_err(drive, traj):
@@ -42,13 +42,7 @@ def test_every_factor_jacobian_matches_finite_differences(drift_drive):
     gnss = (drive.gt.trajectory.stamps[::400], drive.gt.trajectory.xy[::400], 2.0)
     vel = (drive.gt.trajectory.stamps[::100], drive.gt.body_velocity[::100], 0.1)
     model = build_model(drive, og.steps, SmootherOptions(robust="cauchy", gnss=gnss, gnss_velocity=vel))
-    rng = np.random.default_rng(0)
-    s = model.init.copy()
-    s.X = se2.compose(s.X, se2.exp(rng.normal(0, 1e-2, s.X.shape)))
-    s.V += rng.normal(0, 0.1, s.V.shape)
-    s.B += rng.normal(0, 1e-4, s.B.shape)
-    s.A += rng.normal(0, 0.01, s.A.shape)
-    s.U += rng.normal(0, 0.1, s.U.shape)
+    s = perturbed(model.init, slip_sigma=0.1)
     names = set()
     for g in model.problem.groups:
         sub = g.subset(np.arange(0, len(g), 2)[:20])     # every other instance: no shared keyframes

@@ -167,7 +167,10 @@ def apply_corrections(drive: Drive, gyro_scale: float | None = None, imu_time_of
     if imu_time_offset_s:
         imu = dataclasses.replace(imu, stamps=imu.stamps - int(round(imu_time_offset_s * 1e9)),
                                   source=f"{imu.source} shifted {-imu_time_offset_s:+g} s")
-    if encoder_time_offset_s:
-        enc = dataclasses.replace(enc, stamps=enc.stamps - int(round(encoder_time_offset_s * 1e9)),
-                                  source=f"{enc.source} shifted {-encoder_time_offset_s:+g} s")
-    return dataclasses.replace(drive, imu=imu, encoder=enc)
+    encs = drive.encoders
+    if encoder_time_offset_s:        # OG's wheel and every individual wheel (one wheel clock)
+        def shift(e):
+            return dataclasses.replace(e, stamps=e.stamps - int(round(encoder_time_offset_s * 1e9)),
+                                       source=f"{e.source} shifted {-encoder_time_offset_s:+g} s")
+        enc, encs = shift(enc), tuple(shift(e) for e in encs)
+    return dataclasses.replace(drive, imu=imu, encoder=enc, encoders=encs)

@@ -16,6 +16,31 @@ Frames and units (see also the README's "Conventions" section):
   fine fixed-point unit (``EncoderData.unit``, e.g. 1e-6 rad) with ``m_per_count`` to match.
 * Gyro: rad/s, accelerometer: m/s^2 specific force with gravity removed (as Boreas ``imu.csv``),
   both in the IMU frame, which is z-up and aligned with the GT frame (Boreas: the Applanix frame).
+
+**Several wheels** (differential-drive / skid-steer robots, a car's rear axle, CAN wheel speeds):
+
+* ``Drive.encoder`` with ``Calibration.m_per_count`` / ``T_gt_wheel`` is always **OG's wheel**, the
+  one wheel OG, preintegration, standstill detection and the one-wheel calibration integrate.
+* ``Drive.encoders`` holds the **individual wheels** of a multi-wheel recording (two or more
+  :class:`EncoderData`, each with its ``name``; all on the same stamps), ``Calibration.wheels`` their
+  calibration (name -> :class:`WheelCalibration`: metres per count of that wheel's counts, its pose in
+  the GT frame or None when unknown). Each wheel is stored once: counts in ``Drive.encoders``, scale and
+  pose in ``Calibration.wheels``. ``Drive.wheels`` is the view a multi-wheel estimator uses: one
+  :class:`Wheel` (name, encoder, m_per_count, T_gt_wheel) per individual wheel, or the one OG wheel of
+  a one-wheel drive (``Drive.encoders`` empty).
+* ``Drive.og_wheels`` names the wheels OG's wheel is made of. One name: ``Drive.encoder`` *is* that
+  wheel's EncoderData and the top-level calibration equals its entry. Several names (the default for
+  multi-wheel inputs: all of them): OG's wheel is their **mean** (:func:`mean_wheel`), a virtual wheel
+  at the mean position of theirs (the axle centre of a left/right pair) whose rolling distance is the
+  mean of their rolling distances -- exact for parallel wheels (v_i = v + w x p_i is linear in p_i), so
+  the mean pair is what OG with one wheel at the axle centre would measure. Measured on a real car with
+  four wheel-speed sensors (issue 10): rear-left alone OG 1.02 %, the mean of both rear wheels 0.77 %.
+  A car's steered front wheels do not roll along a fixed axis: give OG the rear pair (``og_wheel``).
+  A multi-wheel estimator uses ``Drive.wheels`` and never ``Drive.encoder`` besides (that would count
+  the same rotations twice).
+* Wheel ground truth of simulated drives: ``Drive.truth['wheels'][name]`` (per-wheel ``slip_kind``,
+  ``slip_long``, ``slip_lat``, ``rolling_speed``, ``ground_speed``); ``truth['slip_kind']`` is then the
+  most severe kind over all wheels.
 """
 from __future__ import annotations
 
@@ -49,11 +74,13 @@ class EncoderData:
     or a fine fixed-point unit of another wheel measurement, e.g. ``"1e-06 rad"`` (wheel angle) or
     ``"1e-06 m"`` (integrated wheel speed / odometry twist) from the ROS-bag reader. Estimators only
     use ``counts * Calibration.m_per_count`` (metres), so every unit feeds them the same way.
+    ``name``: the wheel (e.g. ``"rear_left"``; ``""`` for the one wheel of a one-wheel drive).
     """
     stamps: np.ndarray
     counts: np.ndarray
     source: str = ""
     unit: str = "tick"
+    name: str = ""                 # the wheel's name (multi-wheel drives: its key in Calibration.wheels)
 
     def __post_init__(self):
         self.stamps = np.asarray(self.stamps, dtype=np.int64).reshape(-1)
@@ -115,14 +142,54 @@ class GroundTruth:
         return self.trajectory.stamps
 
 
+@dataclass(frozen=True)
+class WheelCalibration:
+    """One individual wheel's calibration: ``m_per_count`` metres per count of its counts (its
+    EncoderData.unit), ``T_gt_wheel`` its planar pose ``[x, y, yaw]`` in the GT frame [m, m, rad]
+    (x along its rolling direction), or None when not known."""
+    m_per_count: float
+    T_gt_wheel: tuple | None = None
+
+    def __post_init__(self):
+        m = float(self.m_per_count)
+        if not np.isfinite(m) or m <= 0:
+            raise ValueError(f"WheelCalibration: m_per_count must be positive, got {self.m_per_count}")
+        object.__setattr__(self, "m_per_count", m)
+        if self.T_gt_wheel is not None:
+            p = tuple(float(v) for v in self.T_gt_wheel)
+            if len(p) != 3 or not np.all(np.isfinite(p)):
+                raise ValueError(f"WheelCalibration: T_gt_wheel must be [x, y, yaw], got {self.T_gt_wheel!r}")
+            object.__setattr__(self, "T_gt_wheel", p)
+
+    def to_dict(self) -> dict:
+        d = {"m_per_count": self.m_per_count}
+        if self.T_gt_wheel is not None:
+            d.update(zip(("x", "y", "yaw"), self.T_gt_wheel))
+        return d
+
+
+@dataclass(frozen=True)
+class Wheel:
+    """One wheel as a multi-wheel estimator needs it (:attr:`Drive.wheels`): ``name``, its cumulative
+    counts ``encoder``, ``m_per_count`` [m per count], ``T_gt_wheel`` its pose in the GT frame
+    ``[x, y, yaw]`` (None: unknown). Distance rolled: ``m_per_count * (counts - counts[0])``."""
+    name: str
+    encoder: EncoderData
+    m_per_count: float
+    T_gt_wheel: tuple | None
+
+
 @dataclass
 class Calibration:
-    """Wheel scale and extrinsics (see the module docstring for frames)."""
+    """Wheel scale and extrinsics (see the module docstring for frames). ``m_per_count`` /
+    ``T_gt_wheel``: OG's wheel; ``wheels``: the individual wheels of a multi-wheel drive (name ->
+    :class:`WheelCalibration`; empty for a one-wheel drive)."""
     m_per_count: float = BOREAS_M_PER_COUNT
     T_gt_wheel: tuple = BOREAS_T_APPLANIX_WHEEL
     T_gt_radar: tuple | None = None
     std: dict = field(default_factory=dict)
     notes: str = ""
+    wheels: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.m_per_count = float(self.m_per_count)
@@ -131,6 +198,8 @@ class Calibration:
         self.T_gt_wheel = tuple(float(v) for v in self.T_gt_wheel)
         if self.T_gt_radar is not None:
             self.T_gt_radar = tuple(float(v) for v in self.T_gt_radar)
+        self.wheels = {str(k): v if isinstance(v, WheelCalibration) else WheelCalibration(**v)
+                       for k, v in dict(self.wheels).items()}
 
     # -- files ------------------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -138,6 +207,8 @@ class Calibration:
              "wheel": dict(zip(("x", "y", "yaw"), self.T_gt_wheel))}
         if self.T_gt_radar is not None:
             d["radar"] = dict(zip(("x", "y", "yaw"), self.T_gt_radar))
+        if self.wheels:
+            d["wheels"] = {k: w.to_dict() for k, w in self.wheels.items()}
         if self.std:
             d["std"] = self.std
         if self.notes:
@@ -169,7 +240,7 @@ class Calibration:
                              "(expected 1e-9 .. 1; Boreas is ~5.2e-4; ROS-bag wheel angle / speed "
                              "counts are 1e-6 rad or m, so ~1e-7 .. 1e-6 there)")
         return cls(mpc, pose("wheel"), pose("radar") if "radar" in d else None,
-                   dict(d.get("std", {})), str(d.get("notes", "")))
+                   dict(d.get("std", {})), str(d.get("notes", "")), wheels_from_dict(d.get("wheels"), source))
 
     def save(self, path) -> Path:
         path = Path(path)
@@ -198,6 +269,89 @@ class Calibration:
         return cls.from_dict(d, source=str(path))
 
 
+def wheels_from_dict(d, source: str = "calibration") -> dict:
+    """The ``wheels:`` mapping of a calibration file (``name: {m_per_count, x, y, yaw}``; the pose
+    keys all or none) -> name -> :class:`WheelCalibration`. ValueError naming the wheel and key."""
+    if d is None:
+        return {}
+    if not isinstance(d, dict):
+        raise ValueError(f"{source}: 'wheels' must map wheel names to {{m_per_count, x, y, yaw}}, "
+                         f"got {type(d).__name__}")
+    out = {}
+    for name, w in d.items():
+        where = f"{source}: wheels.{name}"
+        if not isinstance(w, dict):
+            raise ValueError(f"{where}: expected a mapping {{m_per_count, x, y, yaw}}, got {w!r}")
+        unknown = sorted(set(w) - {"m_per_count", "x", "y", "yaw"})
+        if unknown:
+            raise ValueError(f"{where}: unknown key(s) {unknown}; expected m_per_count, x, y, yaw")
+        if "m_per_count" not in w:
+            raise ValueError(f"{where}: missing m_per_count (metres per count of this wheel)")
+        given = [k for k in ("x", "y", "yaw") if k in w]
+        if given and len(given) != 3:
+            raise ValueError(f"{where}: give all of x, y, yaw (the wheel pose in the GT frame) or none, got {given}")
+        try:
+            pose = tuple(float(w[k]) for k in ("x", "y", "yaw")) if given else None
+            out[str(name)] = WheelCalibration(float(w["m_per_count"]), pose)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"{where}: {e}") from None
+        if not 1e-9 < out[str(name)].m_per_count < 1.0:
+            raise ValueError(f"{where}: m_per_count = {w['m_per_count']} is not in metres per count (expected 1e-9 .. 1)")
+    return out
+
+
+MAX_MEAN_YAW_SPREAD = np.radians(5.0)
+MEAN_SUBCOUNTS = 1024                   # mean of wheels with different scales: counts of m_0 / (N x 1024)   # wheels averaged into one must roll (nearly) in parallel
+
+
+def mean_scaled(values: np.ndarray, m_per_count) -> np.ndarray:
+    """Mean rolling quantity of several wheels in the unit of the first: ``values`` (n, N) per-wheel
+    cumulative counts / angles / speeds, ``m_per_count`` (N,) metres per unit of each; returns (n,)
+    ``mean_i(values_i * m_i / m_0)`` (times ``m_0`` = the mean distance). With equal scales the
+    factor is exactly 1 and this is the plain mean of the values."""
+    k = np.asarray(m_per_count, float)
+    return np.mean(np.asarray(values, float) * (k / k[0]), axis=1)
+
+
+def mean_pose(poses) -> tuple | None:
+    """Pose of the mean wheel of wheels at ``poses`` (N, 3) [x, y, yaw] in the GT frame: the mean
+    position and the mean yaw (about the first; the wheels must be parallel within
+    :data:`MAX_MEAN_YAW_SPREAD`, else ValueError). None if any pose is None."""
+    if any(p is None for p in poses):
+        return None
+    P = np.asarray(poses, float).reshape(-1, 3)
+    dyaw = np.angle(np.exp(1j * (P[:, 2] - P[0, 2])))
+    if np.abs(dyaw).max() > MAX_MEAN_YAW_SPREAD:
+        raise ValueError(f"wheels with yaws {np.degrees(P[:, 2]).round(2).tolist()} deg do not roll in parallel: "
+                         "their mean is not a wheel (give OG one of them, or parallel ones)")
+    return (float(P[:, 0].mean()), float(P[:, 1].mean()), float(P[0, 2] + dyaw.mean()))
+
+
+def mean_wheel(encoders, calibs, name: str | None = None) -> tuple[EncoderData, WheelCalibration]:
+    """The mean of integer-count wheels on common stamps (OG's wheel of several, see the module
+    docstring): counts ``rint(K * mean_scaled(c, m))`` in units of ``m_0 / K``, K = N when the
+    scales are equal (exact: the sum of the counts), else N x :data:`MEAN_SUBCOUNTS` (rounding
+    <= m_0 / 2K, not accumulating); pose :func:`mean_pose`. Returns
+    (EncoderData named ``name`` or ``mean(a,b)``, WheelCalibration)."""
+    encoders, calibs = list(encoders), list(calibs)
+    n = len(encoders)
+    if n == 1:                       # one wheel: OG's wheel is that wheel
+        return encoders[0], calibs[0]
+    st = encoders[0].stamps
+    for e in encoders[1:]:
+        if len(e.stamps) != len(st) or not np.array_equal(e.stamps, st):
+            raise ValueError(f"wheels {encoders[0].name} and {e.name} have different stamps; the mean wheel needs "
+                             "common stamps")
+    m = [c.m_per_count for c in calibs]
+    q = mean_scaled(np.column_stack([e.counts for e in encoders]), m)
+    k = n * (1 if len(set(m)) == 1 else MEAN_SUBCOUNTS)
+    counts = np.rint(q * k).astype(np.int64)
+    label = name or "mean(" + ",".join(e.name for e in encoders) + ")"
+    enc = EncoderData(st, counts, source=f"mean of wheels {', '.join(e.name for e in encoders)}",
+                      unit=f"1/{k} x {encoders[0].unit}", name=label)
+    return enc, WheelCalibration(m[0] / k, mean_pose([c.T_gt_wheel for c in calibs]))
+
+
 @dataclass
 class Drive:
     """One recording: sensor streams, optional ground truth, calibration and metadata.
@@ -205,7 +359,9 @@ class Drive:
     ``output_stamps`` are the stamps estimators report poses at (Boreas: radar stamps; else GT or
     encoder stamps). ``gt_radar`` is the leaderboard reference when the source has one (Boreas:
     the radar frame's z-up twin in ENU at the radar stamps, from ``radar_poses.csv``).
-    ``truth`` holds simulator labels (slip flags, true bias, ...) when known.
+    ``truth`` holds simulator labels (slip flags, true bias, ...) when known. ``encoders`` /
+    ``og_wheels``: the individual wheels of a multi-wheel drive and the ones OG's ``encoder`` is made
+    of (module docstring); :attr:`wheels` is the per-wheel view.
     """
     encoder: EncoderData
     imu: ImuData
@@ -217,6 +373,35 @@ class Drive:
     truth: dict | None = None
     sources: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    encoders: tuple = ()
+    og_wheels: tuple = ()
+
+    def __post_init__(self):
+        self.encoders = tuple(self.encoders)
+        self.og_wheels = tuple([self.og_wheels] if isinstance(self.og_wheels, str) else self.og_wheels)
+        names = [e.name for e in self.encoders]
+        if not self.encoders:
+            if self.og_wheels:
+                raise ValueError(f"Drive: og_wheels {self.og_wheels} without individual wheels (encoders)")
+            return
+        if "" in names or len(set(names)) != len(names):
+            raise ValueError(f"Drive: the individual wheels need distinct non-empty names, got {names}")
+        missing = [k for k in names if k not in self.calib.wheels]
+        if missing:
+            raise ValueError(f"Drive: wheel(s) {missing} have no entry in calib.wheels "
+                             f"(has {sorted(self.calib.wheels)})")
+        bad = [k for k in self.og_wheels if k not in names] or ([] if self.og_wheels else ["(none given)"])
+        if bad:
+            raise ValueError(f"Drive: og_wheels {bad} are not among the wheels {names}")
+
+    @property
+    def wheels(self) -> tuple:
+        """Every wheel as a :class:`Wheel`: the individual wheels of a multi-wheel drive, else the one
+        OG wheel (named ``encoder.name`` or ``"wheel"``)."""
+        if not self.encoders:
+            return (Wheel(self.encoder.name or "wheel", self.encoder, self.calib.m_per_count, self.calib.T_gt_wheel),)
+        return tuple(Wheel(e.name, e, self.calib.wheels[e.name].m_per_count, self.calib.wheels[e.name].T_gt_wheel)
+                     for e in self.encoders)
 
     @property
     def span_ns(self) -> tuple[int, int]:
@@ -239,4 +424,7 @@ class Drive:
         lines.append(f"  calibration: {c.m_per_count:.8f} m/count, wheel at "
                      f"({c.T_gt_wheel[0]:+.3f}, {c.T_gt_wheel[1]:+.3f}) m, "
                      f"yaw {np.degrees(c.T_gt_wheel[2]):.2f} deg in the GT frame")
+        if self.encoders:
+            lines.append(f"  wheels: {', '.join(e.name for e in self.encoders)}; OG uses "
+                         + (self.og_wheels[0] if len(self.og_wheels) == 1 else f"the mean of {', '.join(self.og_wheels)}"))
         return "\n".join(lines)

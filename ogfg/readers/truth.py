@@ -6,7 +6,9 @@ The dict has the same keys as the in-memory ``ogfg.sim`` truth where the file ha
 index into ``ogfg.sim.SLIP_KINDS``: none, longitudinal, lateral, lock, spin; older folders without
 the column: absent), ``slip_long``, ``slip_lat`` [m/s], ``side_slip`` [rad], wheel speeds and
 distances, and for the 3-D truth ``altitude`` [m], ``roll``, ``pitch`` [rad, the vehicle body: left
-side up, nose up] and ``grade`` (rise per metre along the direction of travel).
+side up, nose up] and ``grade`` (rise per metre along the direction of travel). Several wheels:
+``wheels`` = name -> {slip_kind (int8), slip_long, slip_lat [m/s], rolling_speed, ground_speed
+[m/s], distance [m]} from the ``<name>_<column>`` columns (``ogfg.sim.boreas_writer.WHEEL_TRUTH_COLUMNS``).
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .csvtable import read_table
+from .csvtable import InputError, read_table
 
 REQUIRED = ["x", "y", "theta", "slip_flag", "slip_long", "slip_lat"]
 
@@ -38,4 +40,12 @@ def load_truth(seq_dir) -> dict | None:
               "altitude", "roll", "pitch", "grade"):
         if k in t.columns:
             out[k] = t[k]
+    names = [c[:-len("_slip_kind")] for c in t.columns if c.endswith("_slip_kind")]
+    if names:
+        cols = ("slip_kind", "slip_long", "slip_lat", "rolling_speed", "ground_speed", "distance")
+        missing = [f"{w}_{c}" for w in names for c in cols if f"{w}_{c}" not in t.columns]
+        if missing:
+            raise InputError(f"{path}: per-wheel truth column(s) {missing} missing")
+        out["wheels"] = {w: {c: np.rint(t[f"{w}_{c}"]).astype(np.int8) if c == "slip_kind" else t[f"{w}_{c}"]
+                             for c in cols} for w in names}
     return out

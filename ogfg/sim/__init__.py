@@ -18,11 +18,11 @@ from pathlib import Path
 from .boreas_writer import write_boreas
 from .routes import Route, make_route
 from .presets import PRESETS
-from .scenarios import SCENARIOS, SLIP_KINDS, DriftParams, LockParams, SnowParams, SpinParams
+from .scenarios import SCENARIOS, SLIP_KINDS, DriftParams, LockParams, SnowParams, SpinParams, WheelSlipParams
 from .sensors import APPLANIX_GT_NOISE, EncoderParams, GtNoiseParams, ImuParams, VibrationParams
 from .simulate import SimConfig, SimResult, Truth, simulate
 from .terrain import SuspensionParams, TerrainParams
-from .vehicle import VehicleParams
+from .vehicle import VehicleParams, WheelSetParams
 
 # ``ogfg demo``: a few minutes of suburbs with handbrake drifts (simulates + writes in ~1 s)
 DEMO_DEFAULTS = {"scenario": "drift", "route": "suburbs", "duration_s": 240.0}
@@ -41,4 +41,4 @@ def simulate_to_folder(scenario: str = "nominal", route: str = "suburbs", seed: 
 __all__ = ["simulate", "simulate_to_folder", "write_boreas", "SimConfig", "SimResult", "Truth", "Route",
            "make_route", "SCENARIOS", "SLIP_KINDS", "PRESETS", "DriftParams", "SnowParams", "LockParams", "SpinParams",
            "EncoderParams", "ImuParams", "VibrationParams", "GtNoiseParams", "APPLANIX_GT_NOISE", "VehicleParams",
-           "TerrainParams", "SuspensionParams", "DEMO_DEFAULTS"]
+           "TerrainParams", "SuspensionParams", "DEMO_DEFAULTS", "WheelSetParams", "WheelSlipParams"]

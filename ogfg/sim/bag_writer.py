@@ -13,6 +13,11 @@ Topics (names in ``topics``; defaults below):
     carry the count modulo 2^bits, as a rolling-over hardware counter), no header: bag time = stamp.
   - ``'odometry'`` nav_msgs/Odometry ``/wheel_odom`` of the wheel frame: twist.linear.x = the
     interval-mean speed [m/s], angular.z = the true yaw rate (pose zero).
+  - several wheels (``SimConfig.wheels``): ``'joint_state'`` has one joint per wheel, named as the
+    wheel (position / velocity as above, per wheel); ``'can'`` is a std_msgs/Float64MultiArray
+    ``/wheel_speeds`` without header (bag time = stamp), element k = the interval-mean rolling
+    speed of wheel k [m/s] (CAN wheel-speed sensors). The config lists the wheels (``wheels:``
+    name, index, pose in the GT frame) and ``og_wheel``; ``counter`` / ``odometry`` carry OG's wheel only.
 * sensor_msgs/Imu ``/imu/data``: the simulated IMU (its frame I: the GT frame, or the GT frame
   tilted by ``ImuParams.mount_rpy``) with its axes relabelled: ``imu_up`` is the message axis along
   I's z (up), ``imu_forward`` the message axis along I's forward direction (+y: the Applanix
@@ -40,18 +45,21 @@ from pathlib import Path
 
 import numpy as np
 
+from ..drive import Wheel
 from ..readers.rosbag import imu_rotation
 from .simulate import SimResult
 
 DEFAULT_TOPICS = {"joint_state": "/joint_states", "counter": "/wheel_ticks", "odometry": "/wheel_odom",
+                  "can": "/wheel_speeds",
                   "imu": "/imu/data", "gt": "/ground_truth"}
 JOINT = "rear_left_wheel"
 _BITS = {"Int8": 8, "UInt8": 8, "Int16": 16, "UInt16": 16, "Int32": 32, "UInt32": 32}
 
 
 def _interval_speed(stamps, q):
-    """Mean rate of ``q`` over (t_{k-1}, t_k], stamped t_k; the first repeats the second."""
-    v = np.diff(q) / (np.diff(stamps) * 1e-9)
+    """Mean rate of ``q`` (N,) or (N, W) over (t_{k-1}, t_k], stamped t_k; the first repeats the second."""
+    dt = np.diff(stamps) * 1e-9
+    v = np.diff(q, axis=0) / (dt if np.ndim(q) == 1 else dt[:, None])
     return np.concatenate([v[:1], v])
 
 
@@ -100,8 +108,10 @@ def write_bag(result: SimResult, path, ros: int = 1, storage: str = "sqlite3", w
     """Write ``result`` to ``path`` (``ros=1``: a .bag file; ``ros=2``: a bag folder, ``storage``
     'sqlite3' | 'mcap'). Returns (path, reader config dict); with ``write_config`` the config is
     also saved as YAML at :func:`config_path` (``ogfg og BAG --config FILE``)."""
-    if wheel not in ("joint_state", "counter", "odometry"):
-        raise ValueError(f"wheel must be 'joint_state', 'counter' or 'odometry', got {wheel!r}")
+    if wheel not in ("joint_state", "counter", "odometry", "can"):
+        raise ValueError(f"wheel must be 'joint_state', 'counter', 'odometry' or 'can', got {wheel!r}")
+    if wheel == "can" and not result.drive.encoders:
+        raise ValueError("wheel='can' needs a drive with several wheels (SimConfig.wheels)")
     if joint_position not in ("angle", "ticks"):
         raise ValueError(f"joint_position must be 'angle' or 'ticks', got {joint_position!r}")
     path = Path(path)
@@ -132,21 +142,38 @@ def write_bag(result: SimResult, path, ros: int = 1, storage: str = "sqlite3", w
     c = enc.counts
     cfg = {"wheel_topic": tp[wheel], "imu_topic": tp["imu"], "imu_up": imu_up, "gt_topic": tp["gt"],
            "T_gt_wheel": [float(v) for v in d.calib.T_gt_wheel]}
+    wl = d.wheels if d.encoders and wheel in ("joint_state", "can") else None      # several wheels
+    if wl:
+        cfg["wheels"] = [{"name": w.name, "index": k, "pose": [float(v) for v in w.T_gt_wheel]} for k, w in enumerate(wl)]
+        cfg["og_wheel"] = list(d.og_wheels)
     if wheel == "joint_state":
+        ws = wl or [Wheel(JOINT, enc, mpc, None)]
+        names = [w.name for w in wl] if wl else [JOINT]
         if joint_position == "angle":
-            pos = (c - c[0]) * mpc / wheel_radius
+            pos = np.column_stack([(w.encoder.counts - w.encoder.counts[0]) * w.m_per_count / wheel_radius for w in ws])
             cfg.update(wheel_mode="angle", wheel_radius=float(wheel_radius))
         else:
-            pos = c.astype(float)
+            pos = np.column_stack([w.encoder.counts.astype(float) for w in ws])
             cfg.update(wheel_mode="ticks", m_per_count=float(mpc))
+            if wl:
+                for e, w in zip(cfg["wheels"], wl):
+                    e["m_per_count"] = float(w.m_per_count)
         vel = _interval_speed(enc.stamps, pos)
-        cfg["wheel_joint"] = JOINT
+        if not wl:
+            cfg["wheel_joint"] = JOINT
 
         def wheel_msg(i):
-            return T["sensor_msgs/msg/JointState"](header=header(enc.stamps[i], "base_link"), name=[JOINT],
-                                                   position=np.array([pos[i]]), velocity=np.array([vel[i]]),
+            return T["sensor_msgs/msg/JointState"](header=header(enc.stamps[i], "base_link"), name=names,
+                                                   position=pos[i].copy(), velocity=vel[i].copy(),
                                                    effort=np.zeros(0))
         streams.append(("sensor_msgs/msg/JointState", tp[wheel], enc.stamps + receive_lag_ns, wheel_msg))
+    elif wheel == "can":
+        speed = _interval_speed(enc.stamps, np.column_stack([(w.encoder.counts - w.encoder.counts[0]) * w.m_per_count
+                                                             for w in wl]))
+        layout = T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
+        cfg.update(wheel_mode="speed")
+        streams.append(("std_msgs/msg/Float64MultiArray", tp[wheel], enc.stamps,
+                        lambda i: T["std_msgs/msg/Float64MultiArray"](layout=layout, data=speed[i].copy())))
     elif wheel == "counter":
         short = counter_type.rsplit("/", 1)[-1]
         bits = _BITS.get(short)
@@ -163,7 +190,7 @@ def write_bag(result: SimResult, path, ros: int = 1, storage: str = "sqlite3", w
         cfg.update(wheel_mode="twist")
         streams.append(("nav_msgs/msg/Odometry", tp[wheel], enc.stamps + receive_lag_ns,
                         lambda i: odom(enc.stamps[i], "odom", "wheel", 0.0, 0.0, 0.0, speed[i], 0.0, w_at[i])))
-    if wheel != "counter" and (wheel == "odometry" or joint_position == "angle"):
+    if wheel != "counter" and (wheel in ("odometry", "can") or joint_position == "angle"):
         cfg["speed_integration"] = "interval"      # exact for the interval-mean speeds written above
 
     R = imu_rotation(imu_up, imu_forward)

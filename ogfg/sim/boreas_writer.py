@@ -3,6 +3,9 @@
 ::
 
     applanix/dmi.csv               GPSTime,pulse_count        ~100 Hz, GPSTime "s.nnnnnnnnn", count mod 2^24
+    applanix/wheels.csv            (several wheels, instead of dmi.csv) GPSTime,<wheel name>,... one
+                                   column of cumulative counts per wheel (mod 2^24, as dmi.csv), the
+                                   wheels' calibration in calib/ogfg_calib.yaml (``wheels:``)
     applanix/imu.csv               GPSTime,angvel_z,angvel_y,angvel_x,accelz,accely,accelx
                                    200 Hz, seconds ("s.uuuuuu"), rad/s, m/s^2, with noise and bias
                                    (or, ``imu_file=``, the same columns as applanix/imu_raw.csv, or
@@ -16,7 +19,10 @@
     calib/T_applanix_lidar.txt     4x4 pose of the lidar in the Applanix frame
     calib/T_radar_lidar.txt        4x4 pose of the lidar in the radar frame
     calib/ogfg_calib.yaml          the TRUE calibration (ogfg.drive.Calibration.save)
-    truth/truth.csv                200 Hz labels (columns in TRUTH_COLUMNS; slip_kind indexes SLIP_KINDS)
+    truth/truth.csv                200 Hz labels (columns in TRUTH_COLUMNS; slip_kind indexes SLIP_KINDS;
+                                   several wheels: the wheel_* / slip_* columns are OG's wheel's, slip_kind
+                                   the most severe over the wheels, then WHEEL_TRUTH_COLUMNS per wheel as
+                                   <name>_<column>)
     truth/meta.yaml                scenario, seed, route, preset, episodes, parameters, true constants,
                                    what the IMU file holds (``imu``: file, gravity_included, mount_rpy_rad,
                                    time_offset_s, frame)
@@ -49,6 +55,8 @@ from .simulate import SimResult, _plain, rpy_from_rotation, sensor_poses  # noqa
 TRUTH_COLUMNS = ["stamp_ns", "slip_kind", "x", "y", "theta", "vx", "vy", "yaw_rate", "gyro_bias_z", "slip_flag",
                  "slip_long", "slip_lat", "side_slip", "wheel_ground_speed", "wheel_rolling_speed",
                  "wheel_distance", "gt_distance", "altitude", "roll", "pitch", "grade"]
+WHEEL_TRUTH_COLUMNS = ["slip_kind", "slip_long", "slip_lat", "rolling_speed", "ground_speed", "distance"]
+WHEELS_FILE = "applanix/wheels.csv"
 POSE_HEADER = ("GPSTime,easting,northing,altitude,vel_east,vel_north,vel_up,roll,pitch,heading,"
                "angvel_z,angvel_y,angvel_x")
 GPS_HEADER = POSE_HEADER + ",accelz,accely,accelx,latitude,longitude"
@@ -141,7 +149,13 @@ def write_boreas(result: SimResult, out_dir, imu_file: str = "applanix/imu.csv")
     cfg = result.config
 
     sec, ns = _seconds(st["enc_stamps"], 9)
-    _write(out / "applanix" / "dmi.csv", DMI_HEADER, "%d.%09d,%d", [sec, ns, st["counts_raw"]], np.zeros((len(sec), 0)))
+    wheels = st.get("wheel_counts_raw")
+    if wheels is None:
+        _write(out / "applanix" / "dmi.csv", DMI_HEADER, "%d.%09d,%d", [sec, ns, st["counts_raw"]],
+               np.zeros((len(sec), 0)))
+    else:
+        _write(out / WHEELS_FILE, ",".join(["GPSTime", *wheels]), "%d.%09d" + ",%d" * len(wheels),
+               [sec, ns, *wheels.values()], np.zeros((len(sec), 0)))
     _write_imu(out, imu_file, st["imu_stamps"], st["gyro"], st["accel"])
 
     gt = st["gt"]
@@ -168,7 +182,11 @@ def write_boreas(result: SimResult, out_dir, imu_file: str = "applanix/imu.csv")
                             tr.slip_long, tr.slip_lat, tr.side_slip, tr.wheel_ground_speed,
                             tr.wheel_rolling_speed, tr.wheel_distance, tr.gt_distance, tr.altitude, tr.roll,
                             tr.pitch, tr.grade])
-    _write(out / "truth" / "truth.csv", ",".join(TRUTH_COLUMNS), "%d,%d", [tr.stamps, tr.slip_kind], cols, TRUTH_FMT)
+    header = list(TRUTH_COLUMNS)
+    if tr.wheels:                       # per-wheel labels: <name>_<column>
+        header += [f"{w}_{c}" for w in tr.wheels for c in WHEEL_TRUTH_COLUMNS]
+        cols = np.column_stack([cols] + [tr.wheels[w][c] for w in tr.wheels for c in WHEEL_TRUTH_COLUMNS])
+    _write(out / "truth" / "truth.csv", ",".join(header), "%d,%d", [tr.stamps, tr.slip_kind], cols, TRUTH_FMT)
     meta = dict(result.meta)
     meta["imu"] = dict(meta.get("imu", {}), file=imu_file)
     meta.update({
@@ -178,11 +196,11 @@ def write_boreas(result: SimResult, out_dir, imu_file: str = "applanix/imu.csv")
                    "wheel": "rear-left encoder wheel, x along its rolling direction",
                    "radar": "x forward, y right, z down (radar_poses.csv); ogfg uses its z-up twin",
                    "imu": meta["imu"]["frame"]},
-        "truth_columns": TRUTH_COLUMNS,
+        "truth_columns": header,
         "slip_kinds": list(SLIP_KINDS),
         "episodes": result.episodes,
         "parameters": cfg.to_dict(),
-        "files": ["applanix/dmi.csv", imu_file, "applanix/gps_post_process.csv",
+        "files": ["applanix/dmi.csv" if wheels is None else WHEELS_FILE, imu_file, "applanix/gps_post_process.csv",
                   "applanix/radar_poses.csv", "applanix/lidar_poses.csv", "calib/T_applanix_lidar.txt",
                   "calib/T_radar_lidar.txt", "calib/ogfg_calib.yaml", "truth/truth.csv"],
     })

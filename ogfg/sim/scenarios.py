@@ -419,3 +419,102 @@ def make_slip(name: str, ps: PathState, rng: np.random.Generator, drift_params=N
     if name == "wheel_spin":
         return wheel_spin(ps, rng, spin_params)
     raise ValueError(f"unknown scenario {name!r}: expected one of {', '.join(SCENARIOS)}")
+
+
+# --------------------------------------------------------------------------------------------
+# single-wheel slip (several encoder wheels: ogfg.sim.vehicle.WheelSetParams.slip)
+@dataclass
+class WheelSlipParams:
+    """Single-wheel slip episodes (``WheelSetParams.slip``). ``ice``: one wheel (drawn per episode)
+    loses grip while the vehicle moves faster than ``ice_min_speed``: its rolling speed is
+    ``(1 + r) x`` its nominal one, ``|r|`` in ``ice_ratio`` (sign drawn: spinning on ice, or braking
+    on it), sin^2 envelope over ``ice_s``; ``inner_spin``: at the apex of a turn (|yaw rate| >=
+    ``spin_min_turn_rate`` above 2 m/s) the inner rear wheel (unloaded in the turn) spins,
+    ``+spin_speed`` m/s on top of its rolling speed (sin^2 over ``spin_s``). Episodes per km (at least
+    the minimum), ``min_gap_s`` apart."""
+    ice_per_km: float = 1.0
+    min_ice: int = 2
+    ice_ratio: tuple = (0.05, 0.3)
+    ice_s: tuple = (1.0, 5.0)
+    ice_min_speed: float = 2.0
+    spin_per_km: float = 1.0
+    min_spin: int = 2
+    spin_speed: tuple = (0.5, 3.0)
+    spin_s: tuple = (0.5, 2.0)
+    spin_min_turn_rate: float = 0.15
+    min_gap_s: float = 5.0
+
+
+@dataclass
+class WheelSlip:
+    """Per-wheel slip on the time grid: ``long_ratio`` / ``long_add`` (N,) as in :class:`Slip` and
+    ``kind`` (N,) int8 into SLIP_KINDS, per wheel name; ``episodes`` (kind, wheel, t_start, t_end, ...)."""
+    long_ratio: dict
+    long_add: dict
+    kind: dict
+    episodes: list = field(default_factory=list)
+
+    def mark(self, wheel: str, mask, kind: str):
+        code = SLIP_KINDS.index(kind)
+        up = mask & (_SEVERITY[code] > _SEVERITY[self.kind[wheel]])
+        self.kind[wheel][up] = code
+
+
+def most_severe(kinds) -> np.ndarray:
+    """Element-wise most severe of several int8 SLIP_KINDS arrays (lock > spin > lateral > longitudinal)."""
+    kinds = np.stack([np.asarray(k, np.int8) for k in kinds])
+    return np.take_along_axis(kinds, np.argmax(_SEVERITY[kinds], axis=0)[None], axis=0)[0]
+
+
+def wheel_slip(ps: PathState, rng: np.random.Generator, names, inner_rear: dict, kinds=(),
+               p: WheelSlipParams | None = None) -> WheelSlip:
+    """Single-wheel slip of ``kinds`` ('ice', 'inner_spin') for the wheels ``names``; ``inner_rear``
+    maps +1 (a left turn) / -1 (a right turn) to the wheel that is the inner rear one."""
+    p = p or WheelSlipParams()
+    t, n = ps.t, len(ps.t)
+    dt = float(t[1] - t[0])
+    out = WheelSlip({k: np.zeros(n) for k in names}, {k: np.zeros(n) for k in names},
+                    {k: np.zeros(n, np.int8) for k in names})
+    busy = []
+    if "ice" in kinds:
+        s0, s1 = _runs(ps.u > p.ice_min_speed)
+        want = _want(ps, p.ice_per_km, p.min_ice)
+        runs = [(a, b) for a, b in zip(s0, s1) if (b - a) * dt > p.ice_s[0] + 0.2]
+        for _ in range(20 * want):                 # loop over tries (a few dozen)
+            if len([e for e in out.episodes if e["kind"] == "ice"]) >= want or not runs:
+                break
+            a, b = runs[int(rng.integers(len(runs)))]
+            dur = float(min(rng.uniform(*p.ice_s), (b - a) * dt - 0.2))
+            t0 = float(t[a] + 0.1 + rng.uniform(0.0, (b - a) * dt - 0.2 - dur))
+            wheel = names[int(rng.integers(len(names)))]
+            ratio = float(rng.uniform(*p.ice_ratio)) * float(rng.choice([-1.0, 1.0]))
+            if any(t0 < y + p.min_gap_s and t0 + dur > x - p.min_gap_s for x, y in busy):
+                continue
+            f, _ = _sin2_window(t, t0, dur)
+            out.long_ratio[wheel] += ratio * f
+            out.mark(wheel, f > 0, "longitudinal")
+            busy.append((t0, t0 + dur))
+            out.episodes.append({"kind": "ice", "wheel": wheel, "t_start": t0, "t_end": t0 + dur, "ratio": ratio})
+    if "inner_spin" in kinds:
+        cands = _turn_apexes(ps, 2.0, p.spin_min_turn_rate, p.spin_s[0] / 2, dt)
+        want = _want(ps, p.spin_per_km, p.min_spin)
+        placed = 0
+        for i in rng.permutation(len(cands)):      # loop over candidate turns (a few dozen)
+            if placed >= want:
+                break
+            apex, room = cands[i]
+            dur = float(min(rng.uniform(*p.spin_s), 2 * room))
+            t0 = float(t[apex] - dur / 2)
+            amp = float(rng.uniform(*p.spin_speed))
+            if any(t0 < y + p.min_gap_s and t0 + dur > x - p.min_gap_s for x, y in busy):
+                continue
+            wheel = inner_rear[1 if ps.omega_path[apex] > 0 else -1]
+            f, _ = _sin2_window(t, t0, dur)
+            out.long_add[wheel] += amp * f
+            out.mark(wheel, f > 0, "spin")
+            busy.append((t0, t0 + dur))
+            placed += 1
+            out.episodes.append({"kind": "inner_spin", "wheel": wheel, "t_start": t0, "t_end": t0 + dur,
+                                 "peak_mps": amp, "apex_yaw_rate": float(ps.omega_path[apex])})
+    out.episodes.sort(key=lambda e: e["t_start"])
+    return out

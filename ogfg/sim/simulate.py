@@ -30,16 +30,17 @@ from scipy.interpolate import CubicHermiteSpline
 
 from factors import se2
 
-from ..drive import Calibration, Drive, EncoderData, GroundTruth, ImuData
+from ..drive import Calibration, Drive, EncoderData, GroundTruth, ImuData, WheelCalibration, mean_wheel
 from ..readers.boreas_poses import planar_extrinsic
 from ..trajectory import Trajectory
 from . import routes as routes_mod
-from .scenarios import DriftParams, LockParams, Slip, SnowParams, SpinParams, make_slip
+from .scenarios import (DriftParams, LockParams, Slip, SnowParams, SpinParams, WheelSlipParams, make_slip,
+                        most_severe, wheel_slip)
 from .sensors import (COUNTER_MODULUS, G0, EncoderParams, GtNoiseParams, ImuParams, encoder_counts, gt_noise,
                       imu_measurements, jittered_stamps, true_m_per_count)
 from .terrain import SuspensionParams, TerrainParams, body_tilt, road_profile
-from .vehicle import (Frame3D, PathState, VehicleParams, cumtrapz, flat_frame, gt_rotation, kinematics,
-                      path_state, rpy_matrix, tilted_motion)
+from .vehicle import (Frame3D, PathState, VehicleParams, WheelSetParams, cumtrapz, flat_frame, gt_rotation,
+                      kinematics, path_state, rpy_matrix, tilted_motion, wheel_motion)
 
 
 def _yaw4(yaw, t=(0.0, 0.0, 0.0)):
@@ -87,6 +88,8 @@ class SimConfig:
     pose_jitter_s: float = 0.0003
     T_applanix_lidar: np.ndarray = field(default_factory=lambda: DEFAULT_T_APPLANIX_LIDAR.copy())
     T_radar_lidar: np.ndarray = field(default_factory=lambda: DEFAULT_T_RADAR_LIDAR.copy())
+    wheels: WheelSetParams | None = None                             # None: the one rear-left encoder wheel
+    wheel_slip: WheelSlipParams = field(default_factory=WheelSlipParams)   # with wheels.slip
 
     @property
     def T_applanix_radar(self) -> np.ndarray:
@@ -106,6 +109,8 @@ class SimConfig:
         d = asdict(self)
         d["T_applanix_lidar"] = np.asarray(self.T_applanix_lidar).tolist()
         d["T_radar_lidar"] = np.asarray(self.T_radar_lidar).tolist()
+        if self.wheels is None:            # one-wheel drives: meta.yaml as before the multi-wheel options
+            del d["wheels"], d["wheel_slip"]
         return _plain(d)
 
 
@@ -178,6 +183,8 @@ class Truth:
     roll: np.ndarray                 # (N,) rad: the vehicle body's roll, left side up (0 when flat)
     grade: np.ndarray                # (N,) road grade along the direction of travel (rise per metre)
     body_rate: np.ndarray            # (N, 3) rad/s: true angular rate of the GT frame about its axes
+    wheels: dict | None = None       # several wheels: name -> {slip_kind, slip_long, slip_lat, rolling_speed,
+    #                                  ground_speed, distance} (N,) each (the one-wheel fields: OG's wheel)
 
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -250,6 +257,47 @@ def sample_gt(t_rel, g3: Frame3D, omega, en0, stamps, t0_ns) -> PoseSamples:
                        g3.yaw_off, lin(g3.v_world), lin(g3.w_body), lin(g3.a_body))
 
 
+def _wheels(cfg: SimConfig, ps, mo, tilt, slip: Slip, dt, t_rel, t0_ns, enc_true, enc_stamps, mpc0, r_enc, r_wheels,
+            r_wheel_slip) -> dict:
+    """Several encoder wheels (:class:`WheelSetParams`): per-wheel motion (ICR model), the scenario's
+    longitudinal slip on every wheel plus single-wheel slip, encoders on the common stamps (wheel 0:
+    the one-wheel encoder's draws), OG's wheel (:func:`ogfg.drive.mean_wheel` of ``og_wheel``), truth."""
+    ws = cfg.wheels
+    geo = ws.geometry(cfg.vehicle)
+    names = [g[0] for g in geo]
+    motion = wheel_motion(mo, geo, ws.chi(), ps, tilt)
+    side = {n: (1 if y > 0 else -1) for n, _, y in geo}
+    rear = [n for n, x, _ in geo if x <= min(g[1] for g in geo)]          # the rearmost wheels
+    inner = {s_: next(n for n in rear if side[n] == s_) for s_ in (1, -1)}
+    ws_slip = wheel_slip(ps, r_wheel_slip, names, inner, ws.slip, cfg.wheel_slip)
+    poses = ws.poses_in_gt(cfg.vehicle)
+    encoders, calibs, truth = [], {}, {}
+    k = cfg.encoder.tyre_growth
+    tq = (enc_true - t0_ns) * 1e-9
+    for i, name in enumerate(names):            # loop over wheels (2 or 4)
+        ground, nominal = motion[name]
+        rolling = (1.0 + slip.long_ratio + ws_slip.long_ratio[name]) * nominal + slip.long_add + ws_slip.long_add[name]
+        rolling_enc = rolling / (1.0 + k * (rolling / 30.0) ** 2) if k else rolling
+        rng = r_enc if i == 0 else r_wheels
+        m = mpc0 if i == 0 else true_m_per_count(r_wheels, cfg.encoder)
+        c = encoder_counts(rng, _hermite(t_rel, cumtrapz(rolling_enc, dt), rolling_enc, tq), m, cfg.encoder)
+        encoders.append(EncoderData(enc_stamps, c, source=f"simulator: encoder {name}", name=name))
+        calibs[name] = WheelCalibration(m, poses[name])
+        truth[name] = {"slip_kind": most_severe([slip.kind, ws_slip.kind[name]]), "slip_long": rolling - ground[:, 0],
+                       "slip_lat": ground[:, 1].copy(), "rolling_speed": rolling, "ground_speed": ground[:, 0].copy(),
+                       "distance": cumtrapz(rolling, dt)}
+    og = ws.og_names(names)
+    idx = [names.index(n) for n in og]
+    og_enc, og_cal = mean_wheel([encoders[i] for i in idx], [calibs[n] for n in og])
+    og_ground = np.mean([motion[n][0] for n in og], axis=0)
+    og_rolling = np.mean([truth[n]["rolling_speed"] for n in og], axis=0)
+    return {"encoders": tuple(encoders), "calib": calibs, "og_wheels": og, "og_encoder": og_enc, "og_calib": og_cal,
+            "og_rolling": og_rolling, "og_ground": og_ground, "og_distance": cumtrapz(og_rolling, dt), "truth": truth,
+            "episodes": ws_slip.episodes,
+            "meta": {"layout": ws.layout, "names": names, "og_wheels": list(og), "track_scale": ws.chi(),
+                     "positions_in_vehicle": {n: [x, y] for n, x, y in geo}, "slip": list(ws.slip)}}
+
+
 def simulate(scenario: str | None = None, route: str | None = None, seed: int | None = None,
              duration_s: float | None = None, length_m: float | None = None,
              config: SimConfig | None = None, preset: str | None = None, **overrides) -> SimResult:
@@ -272,9 +320,9 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
     cfg.seed = int(cfg.seed)
     dt = 1.0 / cfg.imu.rate_hz
     dt_ns = int(round(dt * 1e9))
-    # spawn(9)[:6] == spawn(6): the later streams leave the older ones unchanged
-    (r_route, r_slip, r_imu, r_enc, r_stamps, r_gt, r_terrain, r_imu_err,
-     r_vib) = [np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(9)]
+    # spawn(11)[:9] == spawn(9): the later streams leave the older ones unchanged
+    (r_route, r_slip, r_imu, r_enc, r_stamps, r_gt, r_terrain, r_imu_err, r_vib, r_wheels,
+     r_wheel_slip) = [np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(11)]
     rt = routes_mod.make_route(cfg.route, r_route, cfg.duration_s, cfg.length_m, dt=dt, **cfg.route_options)
     ps: PathState = path_state(rt)
     slip: Slip = make_slip(cfg.scenario, ps, r_slip, cfg.drift, cfg.snow, cfg.lock, cfg.spin)
@@ -318,8 +366,16 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
     else:
         rolling_enc, dist_enc = rolling, wheel_dist
     d_enc = _hermite(t_rel, dist_enc, rolling_enc, (enc_true - rt.t0_ns) * 1e-9)
-    counts = encoder_counts(r_enc, d_enc, mpc, cfg.encoder)
     enc_stamps = enc_true + int(round(cfg.encoder.time_offset_s * 1e9))
+    if cfg.wheels is None:
+        counts = encoder_counts(r_enc, d_enc, mpc, cfg.encoder)
+        multi = None
+    else:       # several wheels: OG's wheel (rolling, g_long, wheel_ground, counts, mpc) from them
+        multi = _wheels(cfg, ps, mo, tilt, slip, dt, t_rel, rt.t0_ns, enc_true, enc_stamps, mpc, r_enc, r_wheels,
+                        r_wheel_slip)
+        rolling, g_long, wheel_ground, wheel_dist = multi["og_rolling"], multi["og_ground"][:, 0], \
+            multi["og_ground"], multi["og_distance"]
+        counts, mpc = multi["og_encoder"].counts, multi["og_calib"].m_per_count
 
     # pose files' stamps (integer microseconds), inside the (true) encoder span
     lo = (int(enc_true[0]) // 1000 + 1) * 1000
@@ -353,8 +409,9 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
 
     T_A_R = cfg.T_applanix_radar
     T_gt_radar = planar_extrinsic(T_A_R)
-    calib = Calibration(mpc, tuple(cfg.vehicle.T_gt_wheel), T_gt_radar,
-                        notes=f"TRUE calibration of the simulated vehicle (seed {cfg.seed})")
+    calib = Calibration(mpc, tuple(cfg.vehicle.T_gt_wheel) if multi is None else multi["og_calib"].T_gt_wheel,
+                        T_gt_radar, notes=f"TRUE calibration of the simulated vehicle (seed {cfg.seed})",
+                        wheels={} if multi is None else multi["calib"])
     radar = sample_gt(t_rel, g3, mo.omega, rt.origin_en, radar_st, rt.t0_ns)
     lidar = sample_gt(t_rel, g3, mo.omega, rt.origin_en, lidar_st, rt.t0_ns)
     if cfg.flat:
@@ -371,10 +428,14 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
                   g_long.copy(), rolling, wheel_dist, gt_dist, origin, tuple(rt.origin_en), calib, int(counts[0]),
                   slip.kind.copy(), g3.xyz[:, 2].copy(), zeros if tilt is None else tilt.pitch.copy(),
                   zeros.copy() if tilt is None else tilt.roll.copy(), zeros.copy() if tilt is None else tilt.grade.copy(),
-                  g3.w_body.copy())
+                  g3.w_body.copy(), None if multi is None else multi["truth"])
+    if multi is not None:       # any wheel's slip labels the drive; the episodes of every wheel
+        truth.slip_kind = most_severe([truth.slip_kind] + [w["slip_kind"] for w in multi["truth"].values()])
+        truth.slip_flag = truth.slip_flag | (truth.slip_kind != 0)
+        slip.episodes = sorted(slip.episodes + multi["episodes"], key=lambda e: e["t_start"] or 0.0)
 
     name = f"sim-{cfg.scenario}-{cfg.route.split(':')[0]}-seed{cfg.seed}"
-    enc = EncoderData(enc_stamps, counts, source="simulator: encoder")
+    enc = EncoderData(enc_stamps, counts, source="simulator: encoder") if multi is None else multi["og_encoder"]
     imu = ImuData(imu_stamps, gyro, accel, source="simulator: imu")
     imu_meta = {"gravity_included": bool(cfg.imu.gravity), "mount_rpy_rad": [float(v) for v in cfg.imu.mount_rpy],
                 "time_offset_s": float(cfg.imu.time_offset_s),
@@ -383,9 +444,12 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
     drive = Drive(enc, imu, calib, gt, name, radar_st.copy(), gt_radar, truth.as_dict(),
                   {"encoder": "simulator", "gyro": "simulator", "gt": "simulator", "calibration": "true (simulator)"},
                   {"enu_origin": origin, "simulated": True, "scenario": cfg.scenario, "route": cfg.route,
-                   "seed": cfg.seed, "episodes": slip.episodes, "accel_gravity_removed": not cfg.imu.gravity})
+                   "seed": cfg.seed, "episodes": slip.episodes, "accel_gravity_removed": not cfg.imu.gravity},
+                  () if multi is None else multi["encoders"], () if multi is None else multi["og_wheels"])
     streams = {"imu_stamps": imu_stamps, "gyro": gyro, "accel": accel, "gravity_imu": gravity_imu,
                "enc_stamps": enc_stamps, "counts_raw": np.mod(counts, COUNTER_MODULUS),
+               "wheel_counts_raw": None if multi is None else {e.name: np.mod(e.counts, COUNTER_MODULUS)
+                                                               for e in multi["encoders"]},
                "gt": PoseSamples(stamps, en_grid, g3.xyz[:, 2], g3.yaw, g3.pitch, g3.roll, yaw_off, gt_v_world,
                                  gt_w_body, g3.a_body),
                "radar": radar, "lidar": lidar}
@@ -397,6 +461,8 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
             "imu": imu_meta, "encoder": {"time_offset_s": float(cfg.encoder.time_offset_s),
                                          "tyre_growth": float(cfg.encoder.tyre_growth)},
             "episode_times": "t_start / t_end in seconds since t0_ns (the first GT stamp)"}
+    if multi is not None:
+        meta["wheels"] = multi["meta"]
     if tilt is not None:
         meta["terrain"] = {"altitude_range_m": [float(tilt.altitude.min()), float(tilt.altitude.max())],
                            "max_abs_grade": float(np.abs(tilt.grade).max()),

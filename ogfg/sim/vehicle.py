@@ -229,8 +229,14 @@ def tilted_motion(ps: PathState, mo: Motion, vehicle: VehicleParams, tilt) -> tu
     a_body = np.einsum("nji,nj->ni", C_A, np.gradient(v_A, dt, axis=0))
     w_A = w_V @ rot_z(float(T_V_A[2]))                 # Rz(yaw_VA)^T w_V, row-wise
     gt = Frame3D(xyz, yaw_A, p, r, dp, dr, float(T_V_A[2]), C_A, v_A, w_A, a_body)
-    # the wheel on the road surface
-    v_h = se2.rotate(psi, mo.wheel_ground)
+    return gt, road_wheel_velocity(psi, mo.wheel_ground, tilt)
+
+
+def road_wheel_velocity(psi, wheel_ground, tilt) -> np.ndarray:
+    """A wheel (aligned with V) on the road surface: its planar ground velocity ``wheel_ground``
+    (N, 2) in its frame -> (N, 2) along its road-plane rolling axis and across it (module
+    docstring, "3-D"; the gradient of :class:`ogfg.sim.terrain.Tilt` at V's path)."""
+    v_h = se2.rotate(psi, wheel_ground)
     g = tilt.gradient
     ex = np.column_stack([np.cos(psi), np.sin(psi)])
     sx = np.sum(g * ex, axis=1)
@@ -238,8 +244,107 @@ def tilted_motion(ps: PathState, mo: Motion, vehicle: VehicleParams, tilt) -> tu
     x_road = np.column_stack([ex, sx]) / np.sqrt(1 + sx * sx)[:, None]
     nrm = np.column_stack([-g, np.ones(len(g))]) / np.sqrt(1 + np.sum(g * g, axis=1))[:, None]
     y_road = np.cross(nrm, x_road)
-    wheel = np.column_stack([np.sum(v3 * x_road, axis=1), np.sum(v3 * y_road, axis=1)])
-    return gt, wheel
+    return np.column_stack([np.sum(v3 * x_road, axis=1), np.sum(v3 * y_road, axis=1)])
+
+
+# --------------------------------------------------------------------------------------------
+# several encoder wheels
+WHEEL_LAYOUTS = ("rear_axle", "diff_drive", "skid_steer")
+SKID_TRACK_SCALE = 1.5     # effective / geometric track of a skid-steer on hard ground (Mandow et al. 2007: 1.5-2)
+
+
+@dataclass
+class WheelSetParams:
+    """Several encoder wheels (``SimConfig.wheels``; None = the one rear-left encoder of a car).
+
+    Layouts (wheel positions in V, all aligned with V's x axis; V's origin is the point the route
+    moves, so the route is the path of the axle centre / the robot's centre):
+
+    * ``rear_axle``: a car's ``rear_left`` (0, +B/2) and ``rear_right`` (0, -B/2) -- the rear-left is
+      the one-wheel car's encoder wheel when B = 2 ``half_track_m``;
+    * ``diff_drive``: ``left`` (0, +B/2), ``right`` (0, -B/2) of a differential-drive robot;
+    * ``skid_steer``: ``front_left`` (+L/2, +B/2), ``rear_left`` (-L/2, +B/2), ``front_right``,
+      ``rear_right`` of a four-wheel skid-steer robot (the wheels of a side are geared together).
+
+    Kinematics (``B`` = ``track_m``, ``L`` = ``wheelbase_m``, ``chi`` = ``track_scale``): body
+    velocity ``v`` of V and yaw rate ``w`` from the route; a wheel at ``(x_i, y_i)`` moves over the
+    ground at ``(v_x - w y_i, v_y + w x_i)`` in its frame and rolls at ``v_x - w chi y_i``. For a
+    differential drive or a car's rear axle ``chi = 1`` (rolling = ground speed, no sliding); a
+    skid-steer turns about instantaneous centres of rotation at ``y = +-chi B / 2`` (the ICR model of
+    Martinez et al. 2005 / Mandow et al. 2007: the effective track ``chi B`` is larger than the
+    geometric one, ``w = (v_R - v_L) / (chi B)``), so in a turn its wheels slip longitudinally by
+    ``-w (chi - 1) y_i`` and slide sideways at ``w x_i``.
+
+    ``og_wheel``: what ``Drive.encoder`` is: ``"mean"`` (all wheels' mean, the axle / robot centre),
+    a wheel name, or a list of names (their mean). ``slip``: single-wheel slip added to the
+    scenario's (:func:`ogfg.sim.scenarios.wheel_slip`): ``"ice"`` (one wheel loses grip: longitudinal
+    slip of that wheel only) and / or ``"inner_spin"`` (the inner rear wheel spins in a turn).
+    Wheel 0 of the layout takes the one-wheel encoder's random draws (scale, start count, phase):
+    the rear-left of a ``rear_axle`` drive counts exactly what the one-wheel drive's encoder counts
+    unless single-wheel slip touches it.
+    """
+    layout: str = "rear_axle"
+    track_m: float | None = None          # B; None: 2 x VehicleParams.half_track_m
+    wheelbase_m: float | None = None      # L (skid_steer); None: = the track
+    track_scale: float | None = None      # chi; None: 1 (rear_axle, diff_drive), SKID_TRACK_SCALE (skid_steer)
+    og_wheel: str | tuple = "mean"
+    slip: tuple = ()                      # ("ice", "inner_spin")
+
+    def __post_init__(self):
+        if self.layout not in WHEEL_LAYOUTS:
+            raise ValueError(f"wheel layout must be one of {WHEEL_LAYOUTS}, got {self.layout!r}")
+        if isinstance(self.slip, str):
+            self.slip = (self.slip,) if self.slip else ()
+        bad = [k for k in self.slip if k not in ("ice", "inner_spin")]
+        if bad:
+            raise ValueError(f"single-wheel slip must be among ('ice', 'inner_spin'), got {bad}")
+
+    def chi(self) -> float:
+        if self.track_scale is not None:
+            return float(self.track_scale)
+        return SKID_TRACK_SCALE if self.layout == "skid_steer" else 1.0
+
+    def geometry(self, vehicle: VehicleParams) -> list[tuple[str, float, float]]:
+        """[(name, x, y)] of the wheels in V [m]."""
+        b = 0.5 * (2 * vehicle.half_track_m if self.track_m is None else float(self.track_m))
+        if self.layout == "rear_axle":
+            return [("rear_left", 0.0, b), ("rear_right", 0.0, -b)]
+        if self.layout == "diff_drive":
+            return [("left", 0.0, b), ("right", 0.0, -b)]
+        h = 0.5 * (2 * b if self.wheelbase_m is None else float(self.wheelbase_m))
+        return [("front_left", h, b), ("rear_left", -h, b), ("front_right", h, -b), ("rear_right", -h, -b)]
+
+    def og_names(self, names) -> tuple:
+        og = self.og_wheel
+        sel = tuple(names) if og == "mean" else (og,) if isinstance(og, str) else tuple(og)
+        bad = [k for k in sel if k not in names]
+        if bad or not sel:
+            raise ValueError(f"og_wheel {og!r}: not among the wheels {list(names)}")
+        return sel
+
+    def poses_in_gt(self, vehicle: VehicleParams) -> dict:
+        """name -> planar pose [x, y, yaw] of each wheel in the GT (Applanix) frame."""
+        T_A_V = se2.inverse(vehicle.T_V_A)
+        return {n: tuple(float(v) for v in se2.compose(T_A_V, np.array([x, y, 0.0])))
+                for n, x, y in self.geometry(vehicle)}
+
+
+def wheel_motion(mo: Motion, geometry, chi: float, ps: PathState | None = None, tilt=None):
+    """Per wheel of ``geometry`` [(name, x, y)]: (ground velocity (N, 2) along / across its rolling
+    axis, nominal rolling speed (N,)) with the ICR model of :class:`WheelSetParams`; with ``tilt``
+    the ground velocity is on the road surface (:func:`road_wheel_velocity`) and the rolling speed
+    is scaled like it."""
+    out = {}
+    v, w = mo.v_V, mo.omega
+    for name, x, y in geometry:                 # loop over wheels (2 or 4)
+        ground = np.column_stack([v[:, 0] - w * y, v[:, 1] + w * x])
+        roll = v[:, 0] - w * chi * y
+        if tilt is not None:
+            g3 = road_wheel_velocity(mo.psi, ground, tilt)
+            scale = np.divide(g3[:, 0], ground[:, 0], out=np.ones(len(w)), where=np.abs(ground[:, 0]) > 1e-9)
+            ground, roll = g3, roll * scale
+        out[name] = (ground, roll)
+    return out
 
 
 def rigid_point(ps: PathState, psi, omega, v_V, T_V_P, dt) -> RigidPoint:

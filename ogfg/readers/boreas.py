@@ -2,6 +2,13 @@
 
 Layout read (paths relative to the sequence folder; formats in ``../shared/README.md``):
 
+* several wheels (ogfg's extension; the simulator writes it): ``applanix/wheels.csv``
+  ``GPSTime,<wheel name>,...`` instead of dmi.csv, one counter column per wheel with dmi.csv's
+  stamps, repairs and checks; their scales and poses from the calibration's ``wheels:`` entries
+  (a wheel without one: the top-level m_per_count, pose unknown; noted). ``Drive.encoders`` = the
+  wheels, ``Drive.encoder`` = OG's wheel (``og_wheel``: :mod:`ogfg.readers.wheels`; default the
+  mean of all), ``calib.m_per_count`` / ``T_gt_wheel`` its scale and pose (unknown wheel poses: the
+  calibration's ``wheel``). Both dmi.csv and wheels.csv in one folder is an InputError.
 * ``applanix/dmi.csv`` ``GPSTime,pulse_count``: decimal-seconds stamps (parsed as strings to int64
   ns), cumulative rear-left wheel counts rolling over at 2^24. **Repair**: every step is taken
   modulo 2^24 into [-2^23, 2^23) (roll-over unwrap, counted in ``meta['repairs']``); small
@@ -55,12 +62,14 @@ from ..og import check_coverage
 from .boreas_poses import (PoseFile, inverse_se3, matrix_from_planar, planar_extrinsic,
                            read_calib_matrix)
 from .truth import load_truth
+from .wheels import og_wheel as make_og_wheel, wheel_calibrations
 from .csvtable import InputError, Table, check_gaps, read_table
 
 COUNTER_BITS = 24                  # dmi.csv pulse_count rolls over at 2^24
 WHEEL_COUNTS_PER_REV = 4096        # 1024 PPR x4 quadrature (Boreas-RT convention)
 DEFAULT_WHEEL_RADIUS = 0.34        # m, pyboreas' default when misc_calibrations.yaml lacks it
 
+WHEELS_FILE = "applanix/wheels.csv"  # several wheels (instead of dmi.csv): GPSTime,<name>,... (ogfg.sim writes it)
 GYRO_FILES = {"imu": "applanix/imu.csv", "imu_raw": "applanix/imu_raw.csv", "dmu": "imu/dmu_imu.csv"}
 GT_FILES = {"gps": "applanix/gps_post_process.csv", "lidar": "applanix/lidar_poses.csv",
             "radar": "applanix/radar_poses.csv"}
@@ -88,33 +97,60 @@ def unwrap_counter(counts, bits: int = COUNTER_BITS) -> tuple[np.ndarray, int]:
     return np.concatenate([[c[0]], c[0] + np.cumsum(wrapped)]), int(np.count_nonzero(wrapped != steps))
 
 
+def _counter_column(path: Path, t: Table, column: str, m_per_count: float, max_speed_mps: float, repairs: list
+                    ) -> tuple[np.ndarray, dict]:
+    """One cumulative 2^24 counter column of ``t`` -> (unwrapped int64 counts, stats); the checks of
+    the module docstring (integer counts, speed limit), errors naming the file, row and column."""
+    raw = t[column]
+    bad = (raw != np.round(raw)) | (np.abs(raw) > 2.0 ** 53)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(f"{path}: row {t.rows[i]}: {column} {float(raw[i])!r} is not an integer count")
+    counts, n_wraps = unwrap_counter(raw.astype(np.int64))
+    what = "" if column == "pulse_count" else f"{column}: "        # dmi.csv's messages as they always were
+    if n_wraps:
+        repairs.append(f"{path.name}: {what}unwrapped {n_wraps} roll-over(s) of the 2^{COUNTER_BITS} pulse counter")
+    steps = np.diff(counts)
+    dt = np.diff(t.stamps) * 1e-9
+    speed = np.abs(steps) * m_per_count / dt if len(dt) else np.zeros(0)
+    if len(speed) and speed.max() > max_speed_mps:
+        i = int(np.argmax(speed > max_speed_mps))
+        raise InputError(f"{path}: row {t.rows[i + 1]}: {what}counter jumps by {int(steps[i])} counts in "
+                         f"{dt[i]:.4f} s = {speed[i]:.1f} m/s after row {t.rows[i]} (limit {max_speed_mps:g} m/s at "
+                         f"{m_per_count:.4e} m/count); a glitch in the encoder log?")
+    neg = steps < 0
+    return counts, {"roll_overs": n_wraps, "negative_steps": int(neg.sum()),
+                    "negative_travel_m": float(-steps[neg].sum() * m_per_count)}
+
+
 def read_dmi(path, m_per_count: float, max_gap_s: float = 0.5, max_speed_mps: float = 70.0
              ) -> tuple[EncoderData, Table, list, dict]:
     """``applanix/dmi.csv`` -> (EncoderData, the table, repairs, stats). See the module docstring."""
     path = Path(path)
     t = read_table(path, ["pulse_count"], stamp_column="GPSTime", stamp_unit="s")
     check_gaps(t, max_gap_s, "wheel encoder")
-    raw = t["pulse_count"]
-    bad = (raw != np.round(raw)) | (np.abs(raw) > 2.0 ** 53)
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise InputError(f"{path}: row {t.rows[i]}: pulse_count {float(raw[i])!r} is not an integer count")
-    counts, n_wraps = unwrap_counter(raw.astype(np.int64))
     repairs = list(t.repairs)
-    if n_wraps:
-        repairs.append(f"{path.name}: unwrapped {n_wraps} roll-over(s) of the 2^{COUNTER_BITS} pulse counter")
-    steps = np.diff(counts)
-    dt = np.diff(t.stamps) * 1e-9
-    speed = np.abs(steps) * m_per_count / dt if len(dt) else np.zeros(0)
-    if len(speed) and speed.max() > max_speed_mps:
-        i = int(np.argmax(speed > max_speed_mps))
-        raise InputError(f"{path}: row {t.rows[i + 1]}: counter jumps by {int(steps[i])} counts in {dt[i]:.4f} s "
-                         f"= {speed[i]:.1f} m/s after row {t.rows[i]} (limit {max_speed_mps:g} m/s at "
-                         f"{m_per_count:.4e} m/count); a glitch in the encoder log?")
-    neg = steps < 0
-    stats = {"roll_overs": n_wraps, "negative_steps": int(neg.sum()),
-             "negative_travel_m": float(-steps[neg].sum() * m_per_count)}
+    counts, stats = _counter_column(path, t, "pulse_count", m_per_count, max_speed_mps, repairs)
     return EncoderData(t.stamps, counts, source=str(path)), t, repairs, stats
+
+
+def read_wheels(path, cal: Calibration, max_gap_s: float = 0.5, max_speed_mps: float = 70.0, notes=None
+                ) -> tuple[list, dict, Table, list, dict]:
+    """``applanix/wheels.csv`` (``GPSTime,<name>,...``: one 2^24 counter per wheel, as dmi.csv) ->
+    (EncoderData per wheel, name -> WheelCalibration, table, repairs, stats per wheel)."""
+    path = Path(path)
+    head = path.read_text(errors="replace").split("\n", 1)[0].lstrip("\ufeff")
+    names = [h.strip() for h in head.split(",")[1:] if h.strip()]
+    if len(names) < 1:
+        raise InputError(f"{path}: row 1: expected GPSTime and one counter column per wheel, got {head!r}")
+    t = read_table(path, names, stamp_column="GPSTime", stamp_unit="s")
+    check_gaps(t, max_gap_s, "wheel encoder")
+    calibs = wheel_calibrations(names, cal.wheels, cal.m_per_count, str(path), notes if notes is not None else [])
+    repairs, encs, stats = list(t.repairs), [], {}
+    for n in names:                      # loop over wheels (2-4)
+        c, stats[n] = _counter_column(path, t, n, calibs[n].m_per_count, max_speed_mps, repairs)
+        encs.append(EncoderData(t.stamps, c, source=f"{path}:{n}", name=n))
+    return encs, calibs, t, repairs, stats
 
 
 # --------------------------------------------------------------------------------------------
@@ -403,12 +439,13 @@ def _rel(seq: Path, p) -> str:
 
 
 def read_boreas(seq_dir, gyro: str = "auto", calib=None, gt: str = "auto", max_gap_s: float = 0.5,
-                max_speed_mps: float = 70.0, gyro_yaw_sign: int = +1) -> Drive:
+                max_speed_mps: float = 70.0, gyro_yaw_sign: int = +1, og_wheel=None) -> Drive:
     """Read a Boreas sequence folder into a :class:`Drive` (see the module docstring).
 
     ``gyro``: 'auto' | 'imu' | 'imu_raw' | 'dmu'. ``calib``: Calibration, a path to a calibration
     file, or None. ``gt``: 'auto' | 'gps' | 'lidar' | 'radar' | 'none'. ``gyro_yaw_sign``: +1, or
-    -1 to negate the gyro z column (for a gyro whose yaw axis points down).
+    -1 to negate the gyro z column (for a gyro whose yaw axis points down). ``og_wheel`` (folders
+    with ``applanix/wheels.csv``): OG's wheel, :mod:`ogfg.readers.wheels` (default: the mean of all).
     """
     seq = Path(seq_dir)
     if not seq.is_dir():
@@ -421,10 +458,27 @@ def read_boreas(seq_dir, gyro: str = "auto", calib=None, gt: str = "auto", max_g
     sources["calibration"] = cal_src
 
     dmi = seq / "applanix" / "dmi.csv"
-    if not dmi.is_file():
-        raise InputError(f"{dmi}: file not found (the wheel-encoder log of a Boreas sequence)")
-    enc, enc_table, repairs, enc_stats = read_dmi(dmi, cal.m_per_count, max_gap_s, max_speed_mps)
-    sources["encoder"] = _rel(seq, dmi)
+    wfile = seq / WHEELS_FILE
+    encoders, og_names = (), ()
+    if wfile.is_file():                  # several wheels
+        if dmi.is_file():
+            raise InputError(f"{seq}: both applanix/dmi.csv and {WHEELS_FILE}: one wheel input per folder (dmi.csv: "
+                             f"one wheel; {WHEELS_FILE}: a counter column per wheel)")
+        encoders, wcal, enc_table, repairs, enc_stats = read_wheels(wfile, cal, max_gap_s, max_speed_mps, notes)
+        enc, mpc, pose, og_names, pose_src = make_og_wheel(encoders, wcal, og_wheel, str(wfile), cal.T_gt_wheel)
+        cal = dataclasses.replace(cal, m_per_count=mpc, T_gt_wheel=pose, wheels=wcal)
+        sources["encoder"] = f"{WHEELS_FILE}: {enc.name}"
+        sources["calibration"] += f"; OG's wheel: {pose_src}"
+        dmi = wfile
+    elif og_wheel is not None:
+        raise InputError(f"{seq}: og_wheel {og_wheel!r} needs several wheels ({WHEELS_FILE}); this folder has "
+                         "applanix/dmi.csv (one wheel)")
+    elif not dmi.is_file():
+        raise InputError(f"{dmi}: file not found (the wheel-encoder log of a Boreas sequence; several wheels: "
+                         f"{WHEELS_FILE})")
+    else:
+        enc, enc_table, repairs, enc_stats = read_dmi(dmi, cal.m_per_count, max_gap_s, max_speed_mps)
+        sources["encoder"] = _rel(seq, dmi)
     meta["encoder"] = enc_stats
 
     imu, imu_table, gyro_kind, gyro_src = _read_gyro(seq, gyro, max_gap_s, notes)
@@ -496,7 +550,7 @@ def read_boreas(seq_dir, gyro: str = "auto", calib=None, gt: str = "auto", max_g
     if truth is not None:
         sources["truth"] = "truth/truth.csv"
     drive = Drive(encoder=enc, imu=imu, calib=cal, gt=gt_obj, sequence=seq.name, output_stamps=output_stamps,
-                  gt_radar=gt_radar, truth=truth, sources=sources, meta=meta)
+                  gt_radar=gt_radar, truth=truth, sources=sources, meta=meta, encoders=encoders, og_wheels=og_names)
 
     # the gyro must cover the encoder span (same rule as OG uses)
     try:

@@ -77,9 +77,10 @@ from pathlib import Path
 import numpy as np
 
 
-from ..drive import Calibration, Drive, EncoderData, GroundTruth, ImuData
+from ..drive import Calibration, Drive, EncoderData, GroundTruth, ImuData, WheelCalibration
 from ..errors import InputError
 from ..trajectory import Trajectory
+from .wheels import og_wheel as make_og_wheel
 
 WHEEL_MODES = ("ticks", "angle", "speed", "twist")
 COUNT_RESOLUTION = 1e-6            # the fine count unit of angle / speed / twist modes (rad or m)
@@ -99,10 +100,13 @@ COUNTER_TYPES = {f"std_msgs/msg/{k}": v for k, v in {
     "Int8": 8, "UInt8": 8, "Int16": 16, "UInt16": 16, "Int32": 32, "UInt32": 32,
     "Int64": None, "UInt64": None, "Float32": None, "Float64": None}.items()}
 FLOAT_COUNTERS = ("std_msgs/msg/Float32", "std_msgs/msg/Float64")
+# CAN-style per-wheel topics: one message carries every wheel (speeds, angles or ticks), element k = wheel k
+ARRAY_TYPES = ("std_msgs/msg/Float64MultiArray", "std_msgs/msg/Float32MultiArray")
 TWIST_TYPES = (ODOMETRY, TWIST_STAMPED, TWIST_COV_STAMPED, TWIST)
-WHEEL_TYPES = (JOINT_STATE, *COUNTER_TYPES, *TWIST_TYPES)
+WHEEL_TYPES = (JOINT_STATE, *ARRAY_TYPES, *COUNTER_TYPES, *TWIST_TYPES)
 GT_TYPES = (ODOMETRY, POSE_STAMPED, POSE_COV_STAMPED, NAVSATFIX)
-MODES_BY_TYPE = {JOINT_STATE: ("ticks", "angle", "speed"), **{t: ("ticks",) for t in COUNTER_TYPES},
+MODES_BY_TYPE = {JOINT_STATE: ("ticks", "angle", "speed"), **{t: ("speed", "angle", "ticks") for t in ARRAY_TYPES},
+                 **{t: ("ticks",) for t in COUNTER_TYPES},
                  **{t: ("ticks", "angle", "speed") for t in FLOAT_COUNTERS}, **{t: ("twist",) for t in TWIST_TYPES}}
 
 YAW_FLIP_CORR = -0.5               # chosen yaw axis vs reference yaw rate below this raises
@@ -116,7 +120,10 @@ class BagOptions:
     """What to read from a bag and how (field names are also the YAML config keys)."""
     wheel_topic: str | None = None
     wheel_mode: str | None = None          # ticks | angle | speed | twist (inferred when the type allows one)
-    wheel_joint: str | list | None = None  # JointState joint name(s) (several: their mean); None: the only one
+    wheel_joint: str | list | None = None  # JointState joint name(s) / array element names; several: N wheels
+    wheels: list | None = None             # per-wheel entries {name, index, radius, m_per_count, ticks_per_rev,
+    #                                        sign, scale, pose: [x, y, yaw]} (YAML config; see the module docstring)
+    og_wheel: str | list | None = None     # several wheels: OG's wheel (a name, a list: their mean; default all)
     wheel_sign: int = 1                    # -1 for a wheel whose joint / counter runs backwards
     m_per_count: float | None = None       # ticks: metres per tick
     ticks_per_rev: float | None = None     # ticks: with wheel_radius, m_per_count = 2 pi r / ticks_per_rev
@@ -188,6 +195,13 @@ def make_options(config=None, **options) -> BagOptions:
             raise InputError(f"{k} must be a positive number, got {v!r}")
     if isinstance(o.wheel_joint, str) and "," in o.wheel_joint:
         o.wheel_joint = [j.strip() for j in o.wheel_joint.split(",") if j.strip()]
+    if o.wheels is not None:
+        o.wheels = [_wheel_entry(w, k) for k, w in enumerate(o.wheels if isinstance(o.wheels, list) else [o.wheels])]
+        names = [w["name"] for w in o.wheels]
+        if len(set(names)) != len(names):
+            raise InputError(f"wheels: duplicate wheel names {names}")
+        if o.wheel_joint is not None and list(_as_list(o.wheel_joint)) != names:
+            raise InputError(f"wheel_joint {o.wheel_joint!r} and wheels {names} name different wheels; give one of them")
     if o.T_gt_wheel is not None:
         try:
             o.T_gt_wheel = tuple(float(v) for v in o.T_gt_wheel)
@@ -196,6 +210,46 @@ def make_options(config=None, **options) -> BagOptions:
             raise InputError(f"T_gt_wheel must be [x, y, yaw] (m, m, rad), got {o.T_gt_wheel!r}") from None
     imu_rotation(o.imu_up, o.imu_forward)          # validates the axes
     return o
+
+
+WHEEL_ENTRY_KEYS = ("name", "index", "radius", "m_per_count", "ticks_per_rev", "sign", "scale", "pose")
+
+
+def _as_list(x) -> list:
+    return [x] if isinstance(x, str) else list(x)
+
+
+def _wheel_entry(w, k: int) -> dict:
+    """One ``wheels:`` config entry, checked: name (str), index (array element, default k), radius /
+    m_per_count / ticks_per_rev / scale (positive), sign (+-1), pose [x, y, yaw]."""
+    where = f"wheels[{k}]"
+    if isinstance(w, str):
+        w = {"name": w}
+    if not isinstance(w, dict) or "name" not in w:
+        raise InputError(f"{where}: expected a mapping with at least 'name' (keys {WHEEL_ENTRY_KEYS}), got {w!r}")
+    unknown = sorted(set(w) - set(WHEEL_ENTRY_KEYS))
+    if unknown:
+        raise InputError(f"{where} ({w['name']}): unknown key(s) {unknown}; valid: {WHEEL_ENTRY_KEYS}")
+    e = {"name": str(w["name"]), "index": w.get("index", k)}
+    if not isinstance(e["index"], int) or e["index"] < 0:
+        raise InputError(f"{where} ({e['name']}): index must be a non-negative integer, got {e['index']!r}")
+    for key in ("radius", "m_per_count", "ticks_per_rev", "scale"):
+        v = w.get(key)
+        if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise InputError(f"{where} ({e['name']}): {key} must be a positive number, got {v!r}")
+        e[key] = v
+    e["sign"] = w.get("sign")
+    if e["sign"] not in (None, 1, -1):
+        raise InputError(f"{where} ({e['name']}): sign must be +1 or -1, got {e['sign']!r}")
+    e["pose"] = w.get("pose")
+    if e["pose"] is not None:
+        try:
+            e["pose"] = tuple(float(v) for v in e["pose"])
+            assert len(e["pose"]) == 3 and all(math.isfinite(v) for v in e["pose"])
+        except (TypeError, ValueError, AssertionError):
+            raise InputError(f"{where} ({e['name']}): pose must be [x, y, yaw] (m, m, rad) in the GT frame, "
+                             f"got {w.get('pose')!r}") from None
+    return e
 
 
 # --------------------------------------------------------------------------------------------
@@ -518,7 +572,16 @@ def _joint_row(joints, field_name):
         if max(idx) >= len(vals):
             raise _MsgError(f"JointState has {len(vals)} {field_name} value(s) for {len(names)} names "
                             f"(needed index {max(idx)} for {joints})")
-        return (_hstamp(m), float(np.mean(vals[idx])))
+        return (_hstamp(m), *vals[idx].tolist())
+    return row
+
+
+def _array_row(index):
+    def row(m):
+        vals = np.asarray(m.data, float)
+        if max(index) >= len(vals):
+            raise _MsgError(f"array has {len(vals)} element(s); the wheels need element(s) {index}")
+        return (None, *vals[index].tolist())
     return row
 
 
@@ -585,6 +648,40 @@ def integrate_speed(stamps, v, how: str = "trapezoid") -> np.ndarray:
     v = np.asarray(v, float)
     inc = 0.5 * (v[1:] + v[:-1]) * dt if how == "trapezoid" else v[1:] * dt
     return np.concatenate([[0.0], np.cumsum(inc)])
+
+
+def _wheel_options(o: BagOptions, e: dict | None) -> BagOptions:
+    """The options of one wheel: its ``wheels:`` entry's radius / m_per_count / ticks_per_rev / sign
+    over the global ones; its ``scale`` times ``wheel_scale``."""
+    if not e:
+        return o
+    return dataclasses.replace(o, **{k: e[v] for k, v in (("wheel_radius", "radius"), ("m_per_count", "m_per_count"),
+                                                          ("ticks_per_rev", "ticks_per_rev"), ("wheel_sign", "sign"))
+                                     if e.get(v) is not None},
+                               wheel_scale=o.wheel_scale * (e.get("scale") or 1.0))
+
+
+def _checked_wheel(name, topic, msgtype, mode, stamps, values, idx, o: BagOptions, calib_mpc, notes, repairs):
+    """:func:`_wheel` plus the speed and net-travel checks; stats gain net_travel_m, negative_steps,
+    mode, unit, message_type. ``topic``: the topic (and wheel) the errors name."""
+    counts, mpc, unit, mpc_src, wstats = _wheel(name, topic, msgtype, mode, stamps, values, idx, o, calib_mpc,
+                                                notes, repairs)
+    travel = np.diff(counts) * mpc
+    speed = np.abs(travel) / (np.diff(stamps) * 1e-9)
+    if speed.max() > o.max_speed_mps:
+        i = int(np.argmax(speed > o.max_speed_mps))
+        raise InputError(f"{name}: topic {topic}: message index {idx[i + 1]}: the wheel moves "
+                         f"{travel[i]:+.3f} m in {np.diff(stamps)[i] * 1e-9:.4f} s = {speed[i]:.1f} m/s after message "
+                         f"index {idx[i]} (limit {o.max_speed_mps:g} m/s at {mpc:.4e} m/count); wrong "
+                         "m_per_count / wheel_radius, or a glitch?")
+    net = float((counts[-1] - counts[0]) * mpc)
+    if net < -10.0:
+        raise InputError(f"{name}: topic {topic}: the wheel travels {net:+.1f} m (backwards) over the bag; "
+                         "if its joint / counter runs backwards when driving forward, set wheel_sign: -1 (one wheel "
+                         "of several: sign: -1 in its wheels: entry)")
+    wstats.update({"net_travel_m": net, "negative_steps": int(np.sum(travel < 0)),
+                   "mode": mode, "unit": unit, "message_type": msgtype})
+    return counts, mpc, unit, mpc_src, wstats
 
 
 def _wheel(name, topic, msgtype, mode, stamps, values, idx, o: BagOptions, calib_mpc, notes, repairs):
@@ -780,17 +877,30 @@ def read_rosbag(path, config=None, calib=None, **options) -> Drive:
         gtype = b.require(o.gt_topic, "ground truth", GT_TYPES) if o.gt_topic else None
 
         ex = {o.imu_topic: _imu_row}
+        entries = o.wheels
+        joints = [e["name"] for e in entries] if entries else None
         if wtype == JOINT_STATE:
-            joints = o.wheel_joint
+            joints = joints or o.wheel_joint
             if joints is None:
                 first = b.first_message(o.wheel_topic)
                 names = list(first.name) if first is not None else []
                 if len(names) != 1:
                     raise InputError(f"{name}: topic {o.wheel_topic}: JointState with joints {names}: choose one "
-                                     "with wheel_joint (--wheel-joint NAME; a comma-separated list averages them)")
+                                     "with wheel_joint (--wheel-joint NAME), or several (a comma-separated list: one "
+                                     "wheel each, OG integrating their mean unless og_wheel says otherwise)")
                 joints = names
-            joints = [joints] if isinstance(joints, str) else list(joints)
+            joints = _as_list(joints)
             ex[o.wheel_topic] = _joint_row(joints, "velocity" if mode == "speed" else "position")
+            sources["wheel_joint"] = joints
+        elif wtype in ARRAY_TYPES:
+            joints = joints or (_as_list(o.wheel_joint) if o.wheel_joint is not None else None)
+            if joints is None:
+                first = b.first_message(o.wheel_topic)
+                n = len(first.data) if first is not None else 0
+                raise InputError(f"{name}: topic {o.wheel_topic} ({wtype}, {n} elements): name the wheels in element "
+                                 "order with wheel_joint (--wheel-joint fl,fr,rl,rr) or a wheels: list in --config")
+            index = [e["index"] for e in entries] if entries else list(range(len(joints)))
+            ex[o.wheel_topic] = _array_row(index)
             sources["wheel_joint"] = joints
         elif wtype in COUNTER_TYPES:
             ex[o.wheel_topic] = _counter_row
@@ -814,7 +924,8 @@ def read_rosbag(path, config=None, calib=None, **options) -> Drive:
                              f"counter value {big} is too large for int64 ticks")
         wval = np.array(ints, dtype=np.int64)
     else:
-        wval = np.array([r[1:] if wtype in TWIST_TYPES else r[1] for r in rows], dtype=float)
+        wval = np.array([r[1:] if wtype in (JOINT_STATE, *ARRAY_TYPES, *TWIST_TYPES) else r[1] for r in rows],
+                        dtype=float)
     wst, wval, widx = _monotonic(name, o.wheel_topic, wst, wval, repairs)
     _check_gaps(name, o.wheel_topic, wst, widx, o.max_gap_s)
     twist_ref = None
@@ -826,28 +937,50 @@ def read_rosbag(path, config=None, calib=None, **options) -> Drive:
             twist_ref = (wst, wval[:, 2], f"{o.wheel_topic} twist angular.z")
         wval = wval[:, 0]
     cal_mpc = cal_in.m_per_count if cal_in is not None else None
-    counts, mpc, unit, mpc_src, wstats = _wheel(name, o.wheel_topic, wtype, mode, wst, wval, widx, o, cal_mpc,
-                                                   notes, repairs)
-    travel = np.diff(counts) * mpc
-    speed = np.abs(travel) / (np.diff(wst) * 1e-9)
-    if speed.max() > o.max_speed_mps:
-        i = int(np.argmax(speed > o.max_speed_mps))
-        raise InputError(f"{name}: topic {o.wheel_topic}: message index {widx[i + 1]}: the wheel moves "
-                         f"{travel[i]:+.3f} m in {np.diff(wst)[i] * 1e-9:.4f} s = {speed[i]:.1f} m/s after message "
-                         f"index {widx[i]} (limit {o.max_speed_mps:g} m/s at {mpc:.4e} m/count); wrong "
-                         "m_per_count / wheel_radius, or a glitch?")
-    net = float((counts[-1] - counts[0]) * mpc)
-    if net < -10.0:
-        raise InputError(f"{name}: topic {o.wheel_topic}: the wheel travels {net:+.1f} m (backwards) over the bag; "
-                         "if its joint / counter runs backwards when driving forward, set wheel_sign: -1")
-    wstats.update({"net_travel_m": net, "negative_steps": int(np.sum(travel < 0)),
-                   "mode": mode, "unit": unit, "message_type": wtype})
+    encoders, wcal, og_sel = (), {}, ()
+    if wval.ndim == 2 and wtype in (JOINT_STATE, *ARRAY_TYPES) and wval.shape[1] > 1:     # several wheels
+        encoders, wstats_all = [], {}
+        for k, jn in enumerate(joints):          # loop over wheels (2-4)
+            ok, e = _wheel_options(o, entries[k] if entries else None), (entries[k] if entries else {})
+            cw = cal_in.wheels.get(jn) if cal_in is not None else None
+            c_k, m_k, unit, src_k, st_k = _checked_wheel(name, f"{o.wheel_topic} (wheel {jn})", wtype, mode, wst,
+                                                         wval[:, k], widx, ok, cw.m_per_count if cw else cal_mpc,
+                                                         notes, repairs)
+            pose_k = e.get("pose") or (cw.T_gt_wheel if cw else None)
+            encoders.append(EncoderData(wst, c_k, source=f"{name}:{o.wheel_topic} wheel {jn} (1 count = {unit})",
+                                        unit=unit, name=jn))
+            wcal[jn] = WheelCalibration(m_k, pose_k)
+            wstats_all[jn] = {**st_k, "m_per_count": m_k, "m_per_count_source": src_k}
+        fallback = o.T_gt_wheel or (cal_in.T_gt_wheel if cal_in is not None else (0.0, 0.0, 0.0))
+        enc, mpc, og_pose, og_sel, og_pose_src = make_og_wheel(encoders, wcal, o.og_wheel,
+                                                               f"{name}: topic {o.wheel_topic}", fallback)
+        counts, unit = enc.counts, enc.unit
+        mpc_src = f"{enc.name}: per-wheel m_per_count (meta['wheels'])"
+        wstats = {"net_travel_m": float((counts[-1] - counts[0]) * mpc), "mode": mode, "unit": unit,
+                  "message_type": wtype, "wheels": list(joints), "og_wheels": list(og_sel)}
+        meta["wheels"] = wstats_all
+        encoders = tuple(encoders)
+    else:
+        if o.og_wheel is not None:
+            raise InputError(f"{name}: topic {o.wheel_topic}: og_wheel {o.og_wheel!r} needs several wheels "
+                             "(wheel_joint a,b or a wheels: list)")
+        if wval.ndim == 2 and wtype in (JOINT_STATE, *ARRAY_TYPES):
+            wval = wval[:, 0]
+        counts, mpc, unit, mpc_src, wstats = _checked_wheel(name, o.wheel_topic, wtype, mode, wst, wval, widx, o,
+                                                            cal_mpc, notes, repairs)
+    net = wstats["net_travel_m"]
     meta["encoder"] = wstats
     meta["wheel_mode"] = mode
     what = {"ticks": "ticks", "angle": "wheel angle", "speed": "wheel speed, integrated",
             "twist": "twist linear.x, integrated"}[mode]
-    enc = EncoderData(wst, counts, source=f"{name}:{o.wheel_topic} ({wtype}, {what}; 1 count = {unit})", unit=unit)
-    sources["encoder"] = f"{o.wheel_topic} ({wtype}, wheel_mode {mode}; 1 count = {unit})"
+    if encoders:
+        enc = dataclasses.replace(enc, source=f"{name}:{o.wheel_topic} ({wtype}, {what}; OG's wheel {enc.name}; "
+                                              f"1 count = {unit})")
+        sources["encoder"] = (f"{o.wheel_topic} ({wtype}, wheel_mode {mode}; wheels {', '.join(joints)}; OG's wheel "
+                              f"{enc.name}; 1 count = {unit})")
+    else:
+        enc = EncoderData(wst, counts, source=f"{name}:{o.wheel_topic} ({wtype}, {what}; 1 count = {unit})", unit=unit)
+        sources["encoder"] = f"{o.wheel_topic} ({wtype}, wheel_mode {mode}; 1 count = {unit})"
 
     # ---- IMU
     rx, rows = data[o.imu_topic]
@@ -882,19 +1015,23 @@ def read_rosbag(path, config=None, calib=None, **options) -> Drive:
     # ---- calibration
     if o.T_gt_wheel is not None:
         pose, pose_src = o.T_gt_wheel, "T_gt_wheel option"
+        if encoders and og_pose_src.endswith("(per-wheel poses)") and np.hypot(*np.subtract(og_pose[:2], pose[:2])) > 0.01:
+            notes.append(f"T_gt_wheel {pose} (OG's wheel) differs from {og_pose_src}: {og_pose}")
+    elif encoders:
+        pose, pose_src = og_pose, og_pose_src
     elif cal_in is not None:
         pose, pose_src = cal_in.T_gt_wheel, cal_src
     else:
         pose, pose_src = (0.0, 0.0, 0.0), "default: the wheel frame is the GT frame"
     calib_obj = Calibration(mpc, pose, cal_in.T_gt_radar if cal_in is not None else None,
                             std=dict(cal_in.std) if cal_in is not None else {},
-                            notes=f"bag {mode}: m_per_count = {mpc_src}; wheel pose: {pose_src}")
+                            notes=f"bag {mode}: m_per_count = {mpc_src}; wheel pose: {pose_src}", wheels=wcal)
     sources["calibration"] = f"m_per_count: {mpc_src}; wheel pose: {pose_src}"
 
     drive = Drive(encoder=enc, imu=imu, calib=calib_obj, gt=gt,
                   sequence=o.sequence or Path(name.rstrip("/")).stem,
                   output_stamps=gt.stamps.copy() if gt is not None else None,
-                  sources=sources, meta=meta)
+                  sources=sources, meta=meta, encoders=encoders, og_wheels=og_sel)
     from ..og import check_coverage
     try:
         check_coverage(drive)

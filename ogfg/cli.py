@@ -239,7 +239,7 @@ def cmd_og(args):
 
 # -- ROS bags: `ogfg info`, bag options of `ogfg og` (ogfg/readers/rosbag.py) ------------------------
 BAG_OPTIONS = ("wheel_topic", "wheel_mode", "wheel_joint", "imu_topic", "imu_up", "imu_forward", "gt_topic", "config",
-               "m_per_count", "wheel_radius", "speed_integration", "max_gap_s", "check_imu_axes")
+               "m_per_count", "wheel_radius", "speed_integration", "max_gap_s", "check_imu_axes", "og_wheel", "columns")
 
 
 def _add_bag_options(p):
@@ -249,7 +249,10 @@ def _add_bag_options(p):
     g.add_argument("--wheel-mode", choices=["ticks", "angle", "speed", "twist"],
                    help="ticks: cumulative ticks (needs --m-per-count); angle: wheel angle [rad] (needs --wheel-radius); "
                    "speed: JointState velocity [rad/s] or a Float topic [m/s]; twist: Odometry twist.linear.x [m/s]")
-    g.add_argument("--wheel-joint", metavar="NAME[,NAME]", help="JointState joint(s) (several: their mean)")
+    g.add_argument("--wheel-joint", metavar="NAME[,NAME]",
+                   help="JointState joint(s), or the names of a Float64MultiArray's elements (CAN wheel speeds) in "
+                   "order; several: one wheel each, kept in the drive, OG integrating their mean (see --og-wheel); "
+                   "per-wheel radius / sign / pose: a wheels: list in --config")
     g.add_argument("--imu-topic", metavar="TOPIC", help="sensor_msgs/Imu topic (default: the only one)")
     g.add_argument("--imu-up", choices=["x", "y", "z", "-x", "-y", "-z"], metavar="AXIS",
                    help="IMU axis pointing up: x|y|z|-x|-y|-z (default z; write --imu-up=-y for negative axes)")
@@ -265,6 +268,12 @@ def _add_bag_options(p):
     g.add_argument("--check-imu-axes", action=argparse.BooleanOptionalAction, default=None,
                    help="check --imu-up against gravity and the yaw rate against the wheel / GT (default: on); "
                    "--no-check-imu-axes only records the checks")
+    g = p.add_argument_group("several wheels (JointState joints, CAN speeds, applanix/wheels.csv, CSV column maps)")
+    g.add_argument("--og-wheel", metavar="mean|NAME[,NAME]",
+                   help="the wheel OG integrates: a wheel name, a comma-separated list (their mean: e.g. a car's "
+                   "rear pair of four CAN wheels) or mean (default: the mean of all wheels, the axle / robot centre)")
+    g.add_argument("--columns", metavar="MAP.yaml", help="column map of CSV logs (ogfg.readers.csvdrive); default: "
+                   "ogfg_columns.yaml in the folder given")
     g = p.add_argument_group("input checks")
     g.add_argument("--max-gap-s", type=float, metavar="S",
                    help="longest allowed gap in the wheel / IMU stream [s] (default: 0.5 Boreas, 1.0 bags)")
@@ -315,6 +324,12 @@ def cmd_simulate(args):
         cfg = dataclasses.replace(cfg, terrain=None, suspension=None)
     if args.imu_gravity:
         cfg = dataclasses.replace(cfg, imu=dataclasses.replace(cfg.imu, gravity=True))
+    if args.wheels:
+        from .sim import WheelSetParams
+        slip = tuple(k for k in (args.wheel_slip or "").split(",") if k)
+        cfg = dataclasses.replace(cfg, wheels=WheelSetParams(layout=args.wheels, slip=slip))
+    elif args.wheel_slip:
+        raise InputError("--wheel-slip needs --wheels (several encoder wheels)")
     path = simulate_to_folder(scenario=args.scenario, route=args.route, seed=args.seed, out=args.out,
                               duration_s=args.duration, config=cfg)
     print(f"simulated {args.scenario} drive on route {args.route} (seed {args.seed}"
@@ -575,6 +590,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--terrain", choices=("flat", "hilly"), default=None,
                    help="hilly: grades up to 8 %%, 2 %% camber, suspension pitch / roll (default: the preset's)")
     p.add_argument("--imu-gravity", action="store_true", help="the accelerometer includes gravity")
+    p.add_argument("--wheels", choices=("rear_axle", "diff_drive", "skid_steer"), default=None,
+                   help="several encoder wheels (applanix/wheels.csv): a car's rear pair, a differential drive, or a "
+                   "four-wheel skid-steer (effective track 1.5 x the geometric one); OG integrates their mean "
+                   "(default: the one rear-left encoder)")
+    p.add_argument("--wheel-slip", metavar="ice[,inner_spin]", default=None,
+                   help="single-wheel slip with --wheels: ice (one wheel loses grip), inner_spin (the inner rear "
+                   "wheel spins in turns)")
     p.add_argument("--out", required=True, help="output sequence folder")
     p.set_defaults(func=cmd_simulate)
 

@@ -301,7 +301,7 @@ def wheels_from_dict(d, source: str = "calibration") -> dict:
 
 
 MAX_MEAN_YAW_SPREAD = np.radians(5.0)
-MEAN_SUBCOUNTS = 1024                   # mean of wheels with different scales: counts of m_0 / (N x 1024)   # wheels averaged into one must roll (nearly) in parallel
+MEAN_SUBCOUNTS = 256                    # the mean of N wheels counts in units of m_0 / (256 N)   # wheels averaged into one must roll (nearly) in parallel
 
 
 def mean_scaled(values: np.ndarray, m_per_count) -> np.ndarray:
@@ -329,9 +329,10 @@ def mean_pose(poses) -> tuple | None:
 
 def mean_wheel(encoders, calibs, name: str | None = None) -> tuple[EncoderData, WheelCalibration]:
     """The mean of integer-count wheels on common stamps (OG's wheel of several, see the module
-    docstring): counts ``rint(K * mean_scaled(c, m))`` in units of ``m_0 / K``, K = N when the
-    scales are equal (exact: the sum of the counts), else N x :data:`MEAN_SUBCOUNTS` (rounding
-    <= m_0 / 2K, not accumulating); pose :func:`mean_pose`. Returns
+    docstring): counts ``rint(K * mean_scaled(c, m))`` in units of ``m_0 / K``, K = N x
+    :data:`MEAN_SUBCOUNTS` whatever the scales (so a calibration of OG's wheel keeps its unit): exact
+    for equal scales (MEAN_SUBCOUNTS x the sum of the counts), else rounded by <= m_0 / 2K (not
+    accumulating); pose :func:`mean_pose`. Returns
     (EncoderData named ``name`` or ``mean(a,b)``, WheelCalibration)."""
     encoders, calibs = list(encoders), list(calibs)
     n = len(encoders)
@@ -344,7 +345,7 @@ def mean_wheel(encoders, calibs, name: str | None = None) -> tuple[EncoderData, 
                              "common stamps")
     m = [c.m_per_count for c in calibs]
     q = mean_scaled(np.column_stack([e.counts for e in encoders]), m)
-    k = n * (1 if len(set(m)) == 1 else MEAN_SUBCOUNTS)
+    k = n * MEAN_SUBCOUNTS
     counts = np.rint(q * k).astype(np.int64)
     label = name or "mean(" + ",".join(e.name for e in encoders) + ")"
     enc = EncoderData(st, counts, source=f"mean of wheels {', '.join(e.name for e in encoders)}",

@@ -64,7 +64,8 @@ def test_mean_wheel_is_exact_for_equal_scales_and_refuses_non_parallel_wheels():
     st = np.arange(5) * 10_000_000
     a, b = EncoderData(st, [0, 3, 7, 9, 20], name="l"), EncoderData(st, [0, 1, 2, 4, 9], name="r")
     enc, cal = mean_wheel([a, b], [WheelCalibration(1e-3, (0, 1, 0)), WheelCalibration(1e-3, (0, -1, 0))])
-    assert enc.counts.tolist() == [0, 4, 9, 13, 29] and cal.m_per_count == 5e-4 and cal.T_gt_wheel == (0, 0, 0)
+    assert enc.counts.tolist() == [0, 1024, 2304, 3328, 7424] and cal.T_gt_wheel == (0, 0, 0)   # 256 x the sum
+    assert cal.m_per_count == 1e-3 / 512 and enc.unit == "1/512 x tick"
     assert mean_pose([(0, 1, 0.1), None]) is None
     with pytest.raises(ValueError, match="do not roll in parallel"):
         mean_pose([(0, 1, 0.0), (0, -1, 0.5)])
@@ -204,7 +205,7 @@ def test_bag_with_several_wheels_reads_back_equal(short, tmp_path, wheel, positi
         assert np.abs(da - db).max() <= tol + 1e-12
     mean = (d.encoder.counts - d.encoder.counts[0]) * d.calib.m_per_count
     sim = (s.encoder.counts - s.encoder.counts[0]) * s.calib.m_per_count       # the simulator's mean wheel
-    assert np.abs(mean - sim).max() <= tol + s.calib.m_per_count + 1e-12      # + its rounding (m_0 / 2048)
+    assert np.abs(mean - sim).max() <= tol + s.calib.m_per_count + 1e-12      # + its rounding (m_0 / 512)
     if position == "ticks":
         assert np.array_equal(d.encoder.counts, s.encoder.counts) and d.calib.m_per_count == s.calib.m_per_count
     assert np.allclose(d.calib.T_gt_wheel, s.calib.T_gt_wheel, atol=1e-12)

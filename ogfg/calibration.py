@@ -43,7 +43,13 @@ yaw by -0.003 deg (half its std) and the forward lever arm by +0.5 cm on the rea
 Without C that side slip looks exactly like a forward lever arm ``C E[v^2]`` (24 cm on a
 simulated car with 0.45 deg per m/s^2, 8 std off, ``tests/test_calibration_coverage.py``); C is
 reported as a nuisance (``compliance``, rad per m/s^2) and separates from the lever arm through
-turns at different speeds.
+turns at different speeds. Two guards keep it physical: a drift's sideways slide also looks like a
+(huge) compliance, which no robust loss then rejects (campus drifts: -1.9 deg per m/s^2, forward
+lever arm 87 cm off), so the compliance is fitted without the windows within 1 s of wheel slip
+seen by the rigid fit (forward speed off by > 3 f_scale: :func:`slip_windows`, reported as a
+warning); and C <= 0 (the axle slides out of the turn), since on routes whose turns all run at
+similar speeds C and the forward lever arm correlate at 0.99 and an inward C is a trade-off
+(campus: +0.17 deg per m/s^2, 9 cm).
 
 Windows with wheel slip violate both components, so robust losses are available. Default
 ``loss="cauchy"`` with ``f_scale = 0.05`` m/s (≈ 5x the residual of a good GNSS/INS at 0.2 s
@@ -134,10 +140,33 @@ class CalibrationSamples:
     def __len__(self):
         return len(self.stamps)
 
+    def subset(self, keep: np.ndarray) -> "CalibrationSamples":
+        return CalibrationSamples(*(getattr(self, f)[keep] for f in _SAMPLE_FIELDS))
+
     @classmethod
     def concatenate(cls, parts: list["CalibrationSamples"]) -> "CalibrationSamples":
-        return cls(*(np.concatenate([getattr(p, f) for p in parts])
-                     for f in ("stamps", "count_rate", "v_gt", "omega", "sequence", "lo", "hi", "speed")))
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in _SAMPLE_FIELDS))
+
+
+_SAMPLE_FIELDS = ("stamps", "count_rate", "v_gt", "omega", "sequence", "lo", "hi", "speed")
+SLIP_PAD_S = 1.0             # windows this close to a slipping one are left out of the compliance fit
+
+
+def slip_windows(s: CalibrationSamples, params, f_scale: float, lever_sign: float = 1.0) -> np.ndarray:
+    """(N,) bool: windows within ``SLIP_PAD_S`` of one whose wheel speed is off the rigid model's by
+    more than 3 ``f_scale`` along the wheel (forward: cornering compliance moves the wheel sideways
+    only, so this is wheel slip -- a drift's locked or braked wheel, a spin, snow)."""
+    r = residuals(params[:4], s, lever_sign).reshape(-1, 2)
+    bad = np.abs(se2.rotate(np.full(len(r), -params[3]), r)[:, 0]) > 3.0 * f_scale
+    out = np.zeros(len(s), bool)
+    for q in np.unique(s.sequence):               # a loop per drive
+        i = np.flatnonzero(s.sequence == q)
+        tb = np.sort(s.stamps[i][bad[i]])
+        if len(tb):
+            k = np.searchsorted(tb, s.stamps[i])
+            gap = np.minimum(np.abs(s.stamps[i] - tb[np.maximum(k - 1, 0)]), np.abs(tb[np.minimum(k, len(tb) - 1)] - s.stamps[i]))
+            out[i] = gap <= SLIP_PAD_S * 1e9
+    return out
 
 
 def window_mean(stamps, values, lo, hi):
@@ -267,7 +296,17 @@ def _x_scale(x):
 
 
 def _solve(s, x0, loss, f_scale, lever_sign):
-    kw = dict(args=(s, lever_sign), jac=jacobian, x_scale=_x_scale(x0), method="trf", f_scale=f_scale)
+    """The robust fit from ``x0``. A compliance (5th parameter) is bounded to C <= 0: a rear axle that
+    carries the centripetal force slides out of the turn (``residuals``' lateral term ``C u^2
+    omega`` is left-positive, so outward is C < 0); an inward fit is a lever-arm trade-off on drives
+    whose turns do not separate the two (measured: corr(y, C) 0.99 on the campus route, +0.17 deg
+    per m/s^2 and the forward lever arm 9 cm off; bounded: 0 and 2 cm)."""
+    x0 = np.asarray(x0, float)
+    bounds = (-np.inf, np.r_[np.full(4, np.inf), 0.0]) if len(x0) > 4 else (-np.inf, np.inf)
+    if len(x0) > 4:
+        x0 = np.r_[x0[:4], min(x0[4], 0.0)]
+    kw = dict(args=(s, lever_sign), jac=jacobian, x_scale=_x_scale(x0), method="trf", f_scale=f_scale,
+              bounds=bounds)
     if loss == "cauchy":           # non-convex: start it from the convex-ish soft_l1 solution
         x0 = least_squares(residuals, x0, loss="soft_l1", **kw).x
     return least_squares(residuals, x0, loss=loss, **kw)
@@ -456,7 +495,8 @@ def bootstrap_replicates(s: CalibrationSamples, x: np.ndarray, blocks: np.ndarra
     """Block-bootstrap replicates ``(n_boot, 4)`` of the fit: each replicate draws as many blocks as
     there are, with replacement; a window then counts as often as its block was drawn (weights).
     All replicates are re-solved at once by iteratively re-weighted Gauss-Newton (the stationary
-    points of scipy's robust losses) from the full-data solution ``x``."""
+    points of scipy's robust losses) from the full-data solution ``x``. A replicate still moving after
+    ``iterations`` (its blocks barely see a parameter) is NaN: the caller drops it."""
     rng = np.random.default_rng(seed)
     nb = int(blocks.max()) + 1
     draws = rng.integers(0, nb, (n_boot, nb))
@@ -465,16 +505,24 @@ def bootstrap_replicates(s: CalibrationSamples, x: np.ndarray, blocks: np.ndarra
     w_win = mult[:, blocks]                                   # (B, N) window multiplicities
     w_res = np.repeat(w_win, 2, axis=1)                       # (B, 2N), residuals are [fwd, lat] pairs
     X = np.tile(np.asarray(x, float), (n_boot, 1))
+    # a compliance at the fit's bound C <= 0 (_solve) is held there: the replicates of the rigid model
+    free = np.arange(4) if len(x) > 4 and x[4] > -1e-6 else np.arange(len(x))
     for _ in range(iterations):                               # a loop per Gauss-Newton iteration
         R = np.stack([residuals(xb, s, lever_sign) for xb in X])          # (B, 2N)
-        J = np.stack([jacobian(xb, s, lever_sign) for xb in X])           # (B, 2N, 4)
+        J = np.stack([jacobian(xb, s, lever_sign) for xb in X])[:, :, free]   # (B, 2N, free)
         W = w_res * _robust_weights(R, loss, f_scale)
         H = np.einsum("bni,bn,bnj->bij", J, W, J)
         g = np.einsum("bni,bn,bn->bi", J, W, R)
-        step = np.linalg.solve(H, g[..., None])[..., 0]
+        step = np.zeros_like(X)
+        step[:, free] = np.linalg.solve(H, g[..., None])[..., 0]
+        # a trust region of 10 typical changes per iteration: a replicate whose blocks barely see a
+        # parameter (few turns) otherwise leaps off the ridge of its non-convex robust cost
+        step /= np.maximum(1.0, np.abs(step / (10.0 * _x_scale(x))).max(axis=1))[:, None]
         X = X - step
         if np.all(np.abs(step) < 1e-6 * _x_scale(x)):
             break
+    else:                                                     # still walking after the iterations: NaN
+        X[np.abs(step / _x_scale(x)).max(axis=1) > 1e-3] = np.nan
     return X
 
 
@@ -568,7 +616,17 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
         raise InputError(f"calibrate: only {len(s)} moving windows of {window_s} s (GT speed > {min_speed} m/s) in "
                          f"{', '.join(names)}; need at least {MIN_WINDOWS} (drive more, or lower --min-speed)")
     init = initial or Calibration(notes="Boreas defaults (ogfg.drive)")
-    x0 = np.array([init.m_per_count, *init.T_gt_wheel] + ([0.0] if fit_compliance else []))
+    x0 = np.array([init.m_per_count, *init.T_gt_wheel])
+    if fit_compliance:
+        # a drift's sideways slide looks like a huge compliance, which no robust loss then rejects:
+        # the compliance is fitted on the windows away from wheel slip seen by the rigid fit
+        rigid = _solve(s, x0, loss, f_scale, lever_sign)
+        slip = slip_windows(s, rigid.x, f_scale, lever_sign) if rigid.success else np.zeros(len(s), bool)
+        if slip.any() and len(s) - slip.sum() >= MIN_WINDOWS:
+            warnings.append(f"{int(slip.sum())} of {len(s)} windows ({100 * slip.mean():.1f} %) left out: within "
+                            f"{SLIP_PAD_S:g} s of wheel slip (wheel speed off the GT's by > {3 * f_scale:g} m/s)")
+            s = s.subset(~slip)
+        x0 = np.append(rigid.x if rigid.success else x0, 0.0)
     sol = _solve(s, x0, loss, f_scale, lever_sign)
     if not sol.success or not np.all(np.isfinite(sol.x)) or sol.x[0] <= 0:
         raise InputError(f"calibrate: the fit did not converge ({sol.message}); check the data or --init")
@@ -614,6 +672,11 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
                             "ones (optimistic for time-correlated errors)")
         else:
             reps = bootstrap_replicates(s, sol.x, blocks, loss, f_scale, n_boot, seed, lever_sign)
+            lost = np.isnan(reps).any(axis=1)
+            if lost.any():
+                warnings.append(f"{int(lost.sum())} of {n_boot} bootstrap replicates did not converge (their blocks "
+                                "barely see the lever arm): left out of the std")
+                reps = reps[~lost]
             shares = block_variance_shares(_window_information(s, sol.x, blocks, loss, f_scale, lever_sign))
             sd, kk = honest_std(reps, nb, shares)
             if corr_p is not None:       # the covariance the blocks cut, to first order (at most half)

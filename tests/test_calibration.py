@@ -93,7 +93,8 @@ def _subset(s: CalibrationSamples, m) -> CalibrationSamples:
 
 def test_robust_loss_resists_drift_plain_least_squares_does_not():
     res = simulate("drift", "suburbs", seed=1, duration_s=300, gt_noise=APPLANIX_GT_NOISE)
-    plain = calibrate([res.drive], loss="linear", std_method="formal", time_offsets=False)
+    # the rigid model (no compliance: no slip-window exclusion either) under plain least squares
+    plain = calibrate([res.drive], loss="linear", std_method="formal", time_offsets=False, fit_compliance=False)
     robust = calibrate([res.drive], std_method="formal")                       # default: cauchy
     ep, er = (calibration_errors(r.calibration, res.truth.calib) for r in (plain, robust))
     print(f"\ndrift: linear scale {ep['scale_percent']:+.3f} % lever {ep['lever_cm']:.1f} cm; "
@@ -101,7 +102,7 @@ def test_robust_loss_resists_drift_plain_least_squares_does_not():
     assert ep["lever_cm"] > 30 or abs(ep["scale_percent"]) > 0.1        # pulled off by the slip windows
     assert ep["lever_cm"] > 5 * er["lever_cm"]
     assert er["lever_cm"] <= 5.0 and abs(er["scale_percent"]) <= 0.05 and abs(er["yaw_deg"]) < 0.05
-    assert robust.inlier_fraction < 0.97                                 # it did find the slip windows
+    assert any("left out: within" in w for w in robust.warnings)         # it did find the slip windows
     # the clock-offset check ignores the slip windows (a locked wheel would bias the correlation)
     assert abs(robust.time_offsets[res.drive.sequence]["offset_s"]) < 0.005
 
@@ -131,15 +132,32 @@ def test_bootstrap_replicates_equal_scipy_refits(noisy):
     s = calibration_samples(noisy.drive)
     x = np.array([noisy.truth.calib.m_per_count, *noisy.truth.calib.T_gt_wheel, 0.0])   # with the compliance
     blocks = block_ids(s, 20.0)
-    X = bootstrap_replicates(s, x, blocks, "cauchy", 0.05, n_boot=2, seed=3)
+    x[4] = -1e-3                                  # inside the bound C <= 0: a free compliance
+    held = x.copy()
+    held[4] = 0.0                                 # at the bound: held there (the rigid model's replicates)
+    X, Xh = (bootstrap_replicates(s, v, blocks, "cauchy", 0.05, n_boot=2, seed=3) for v in (x, held))
     rng = np.random.default_rng(3)
     nb = int(blocks.max()) + 1
     for k, draw in enumerate(rng.integers(0, nb, (2, nb))):
         pick = np.concatenate([np.flatnonzero(blocks == b) for b in draw])
         sb = _subset(s, pick)
-        ref = least_squares(residuals, x, args=(sb,), loss="cauchy", f_scale=0.05, method="trf", xtol=1e-12, ftol=1e-12,
-                            x_scale=np.array([X_SCALE[0] * x[0], *X_SCALE[1:]])).x
-        assert np.allclose(X[k], ref, rtol=0, atol=[1e-11, 1e-5, 1e-5, 1e-6, 1e-6])
+        for x0, got in ((x, X[k]), (held[:4], Xh[k, :4])):
+            ref = least_squares(residuals, x0, args=(sb,), loss="cauchy", f_scale=0.05, method="trf", xtol=1e-12,
+                                ftol=1e-12, x_scale=np.array([X_SCALE[0] * x0[0], *X_SCALE[1:len(x0)]])).x
+            assert np.allclose(got, ref, rtol=0, atol=[1e-11, 1e-5, 1e-5, 1e-6, 1e-6][:len(x0)])
+        assert Xh[k, 4] == 0.0
+
+
+def test_drifts_on_tight_turns_do_not_become_a_compliance():
+    """A drift's sideways slide looks like a huge cornering compliance (every drift is a turn): on the
+    campus route the robust fit once took -1.9 deg per m/s^2 and put the forward lever arm 87 cm off.
+    Windows near wheel slip are left out of the compliance fit, and C keeps its physical sign."""
+    res = simulate("drift", "campus", seed=2, gt_noise=APPLANIX_GT_NOISE)
+    r = calibrate([res.drive], std_method="formal", time_offsets=False)
+    e = calibration_errors(r.calibration, res.truth.calib)
+    assert e["lever_cm"] <= 3.0 and abs(e["scale_percent"]) <= 0.05, e
+    assert r.compliance <= 0.0 and abs(np.degrees(r.compliance)) < 0.6
+    assert any("left out: within" in w for w in r.warnings)
 
 
 def test_time_offset_detects_a_clock_offset(clean):

@@ -175,6 +175,15 @@ def test_boreas_folder_with_wheels_csv_reads_back_equal(skid, tmp_path):
     assert one.encoder is one.encoders[1] and one.calib.T_gt_wheel == s.calib.wheels["rear_left"].T_gt_wheel
 
 
+def test_three_d_drive_with_several_wheels_rolls_the_road_surface():
+    flat = simulate("nominal", "suburbs", seed=8, duration_s=60, wheels=WheelSetParams("diff_drive"))
+    hilly = simulate("nominal", "suburbs", seed=8, duration_s=60, preset="hilly", wheels=WheelSetParams("diff_drive"))
+    for name in ("left", "right"):
+        f, h = flat.truth.wheels[name]["distance"][-1], hilly.truth.wheels[name]["distance"][-1]
+        assert np.isfinite(h) and h > f            # the 3-D path over hills is longer than its plan view
+        assert abs(h / f - 1) < 0.01
+
+
 def test_boreas_folder_wheel_errors(car, tmp_path):
     seq = write_boreas(car, tmp_path / "car")
     f = seq / "applanix" / "wheels.csv"
@@ -192,10 +201,13 @@ def test_boreas_folder_wheel_errors(car, tmp_path):
 
 
 # ---- readers: ROS bags -------------------------------------------------------------------------
-@pytest.mark.parametrize("wheel, position", [("joint_state", "angle"), ("joint_state", "ticks"), ("can", "angle")])
+@pytest.mark.parametrize("wheel, position", [("joint_state", "angle"), ("joint_state", "ticks"),
+                                             ("joint_state", "speed"), ("can", "angle")])
 def test_bag_with_several_wheels_reads_back_equal(short, tmp_path, wheel, position):
-    p, cfg = write_bag(short, tmp_path / "car.bag", wheel=wheel, joint_position=position)
-    d, s = open_drive(p, config=str(p.with_suffix(".yaml"))), short.drive
+    p, cfg = write_bag(short, tmp_path / "car.bag", wheel=wheel, joint_position="angle" if position == "speed"
+                       else position)
+    d, s = open_drive(p, config=str(p.with_suffix(".yaml")), wheel_mode="speed" if position == "speed" else None), \
+        short.drive
     assert d.og_wheels == s.og_wheels == ("rear_left", "rear_right")
     tol = 0.0 if position == "ticks" else 0.35 * 1e-6 + 0.5e-6          # 1e-6 rad x r / 1e-6 m count units
     for a, b in zip(s.wheels, d.wheels):
@@ -296,3 +308,5 @@ def test_cli_og_on_multi_wheel_folder_and_csv(short, tmp_path):
     assert main(["-q", "og", str(logs / "wheels.csv"), "--columns", str(logs / "ogfg_columns.yaml"),
                  "--out", str(tmp_path / "o3"), "--no-plots"]) == 0
     assert main(["-q", "og", str(logs / "wheels.csv"), "--out", str(tmp_path / "o4")]) == 2
+    with pytest.raises(InputError, match=r"nomap\.yaml: column map not found"):
+        open_drive(logs / "wheels.csv", columns=logs / "nomap.yaml")

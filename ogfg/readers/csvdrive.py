@@ -49,7 +49,7 @@ import numpy as np
 from ..drive import Calibration, Drive, EncoderData, GroundTruth, ImuData, WheelCalibration
 from ..errors import InputError
 from ..trajectory import Trajectory
-from .csvtable import check_gaps, read_table
+from .csvtable import check_gaps, read_table, read_yaml
 from .rosbag import heading_from_motion, integrate_speed
 from .wheels import og_wheel as make_og_wheel
 
@@ -75,13 +75,7 @@ def map_path(path, columns=None) -> Path:
 def load_map(path, default_file=None) -> dict:
     """The checked column map (see the module docstring)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: column map not found (expected {MAP_NAME}, see ogfg.readers.csvdrive)")
-    import yaml
-    try:
-        m = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise InputError(f"{path}: cannot parse the column map ({e})") from None
+    m = read_yaml(path, "column map")
     if not isinstance(m, dict):
         raise InputError(f"{path}: expected a mapping (file, time, wheels, imu, gt), got {type(m).__name__}")
     _keys(path, "", m, "top")

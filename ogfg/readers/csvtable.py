@@ -28,7 +28,7 @@ import numpy as np
 # keep importing ``ogfg.readers.csvtable.InputError``.
 from ..errors import InputError
 
-__all__ = ["InputError", "Table", "check_gaps", "parse_decimal_seconds", "read_table", "stamps_to_ns"]
+__all__ = ["InputError", "Table", "check_gaps", "parse_decimal_seconds", "read_table", "read_yaml", "stamps_to_ns"]
 
 
 @dataclass
@@ -321,6 +321,19 @@ def read_table(path, required: list[str], stamp_column: str = "GPSTime", stamp_u
                          f"relative to row {rows[i - 1]} (non-monotonic stamps)")
     cols = {name: values[:, j] for j, name in enumerate(header) if j != sc and numeric[j]}
     return Table(path, stamps, cols, rows, repairs, unit)
+
+
+def read_yaml(path, what: str):
+    """The parsed content of the YAML (or JSON) file ``path``; InputError naming the file when it is
+    missing or does not parse (``what``: e.g. "config file", "column map")."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: {what} not found")
+    import yaml
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise InputError(f"{path}: cannot parse the {what} ({e})") from None
 
 
 def _fmt_stamp(ns: int, unit: str) -> str:

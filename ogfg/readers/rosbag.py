@@ -27,7 +27,19 @@ Streams (topics and axes from :class:`BagOptions`: keyword arguments, a YAML con
   ============  ==============================================  ==========  =======================
 
   All of it times ``wheel_scale`` (default 1) and ``wheel_sign`` (+1, or -1 for a mirrored wheel
-  axis). Integration of speeds (``speed_integration``): ``'trapezoid'`` (default: samples of a
+  axis).
+
+  **Several wheels** (``ogfg.drive``, "Several wheels"): a JointState with several joints
+  (``wheel_joint: [left, right]`` or ``--wheel-joint left,right``) or a CAN-style
+  std_msgs/Float64MultiArray / Float32MultiArray topic (one message = every wheel, element k =
+  wheel k; ``wheel_mode`` speed [m/s, or rad/s with a radius], angle or ticks; no header: receive
+  stamps; ``wheel_joint`` names the elements in order). Each wheel is converted and checked on its
+  own (errors name ``topic (wheel NAME)``) into ``Drive.encoders``; a ``wheels:`` list in the config
+  gives per-wheel entries ``{name, index (array element), radius, m_per_count, ticks_per_rev, sign,
+  scale, pose: [x, y, yaw]}`` over the global options (pose: the wheel in the GT frame; else the
+  calibration file's ``wheels:`` entry; else unknown). ``og_wheel`` picks OG's wheel
+  (:mod:`ogfg.readers.wheels`; default the mean of all), whose pose is ``T_gt_wheel`` if given, else
+  the mean of the wheels' poses, else the calibration's. Integration of speeds (``speed_integration``): ``'trapezoid'`` (default: samples of a
   continuous speed) or ``'interval'`` (the speed stamped ``t_k`` is the mean over ``(t_{k-1}, t_k]``,
   as ``delta position / delta t`` publishers give it; exact for them). The float cumulative value is
   rounded to the count unit once per sample (never per increment), so the loss is at most half a
@@ -80,6 +92,7 @@ import numpy as np
 from ..drive import Calibration, Drive, EncoderData, GroundTruth, ImuData, WheelCalibration
 from ..errors import InputError
 from ..trajectory import Trajectory
+from .csvtable import read_yaml
 from .wheels import og_wheel as make_og_wheel
 
 WHEEL_MODES = ("ticks", "angle", "speed", "twist")
@@ -150,13 +163,7 @@ class BagOptions:
 def load_config(path) -> dict:
     """A YAML (or JSON) config file -> option dict (keys: :class:`BagOptions` fields)."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: config file not found")
-    import yaml
-    try:
-        d = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise InputError(f"{path}: cannot parse the config file ({e})") from None
+    d = read_yaml(path, "config file")
     if d is None:
         return {}
     if not isinstance(d, dict):

@@ -149,9 +149,20 @@ def tilt_rotation(roll, pitch) -> np.ndarray:
     return Ry @ Rx
 
 
-def moving_mean(stamps, x, window_s):
+def moving_mean(stamps, x, window_s, idx=None):
+    """Centred moving mean of ``x`` over ``window_s`` [s], at the samples ``idx`` (default: all)."""
     from .standstill import window_stats
-    return window_stats(stamps, x, window_s)[0]
+    return window_stats(stamps, x, window_s, idx, with_std=False)[0]
+
+
+def _decimated(stamps, keep=None) -> np.ndarray:
+    """Indices of the samples (of ``keep``, default all) SMOOTH_S / 10 apart: enough for signals
+    smoothed over SMOOTH_S, and 10x fewer operations at 200 Hz."""
+    idx = np.arange(len(stamps)) if keep is None else np.flatnonzero(keep)
+    if len(stamps) < 2:
+        return idx
+    dt = float(np.median(np.diff(stamps))) * 1e-9
+    return idx[::max(1, int(SMOOTH_S / 10.0 / max(dt, 1e-6)))]
 
 
 def wheel_speed(enc_stamps, counts, m_per_count, stamps, window_s=SPEED_WINDOW_S) -> np.ndarray:
@@ -189,10 +200,12 @@ def wheel_accel_gt(stamps, v_wheel, yaw_rate, T_gt_wheel) -> tuple[np.ndarray, n
 def forward_yaw(stamps, f_xy, a_gt, moving) -> tuple[float, float, float]:
     """Robust 2-D Procrustes: alpha with R(alpha) f ~ a over the moving samples, after smoothing
     (SMOOTH_S) and trend removal (TREND_S). Returns (alpha [rad], r2, scale)."""
-    f = moving_mean(stamps, f_xy, SMOOTH_S)
-    a = moving_mean(stamps, a_gt, SMOOTH_S)
-    f = (f - moving_mean(stamps, f, TREND_S))[moving]
-    a = (a - moving_mean(stamps, a, TREND_S))[moving]
+    idx = _decimated(stamps)
+    f = moving_mean(stamps, f_xy, SMOOTH_S, idx)
+    a = moving_mean(stamps, a_gt, SMOOTH_S, idx)
+    ts, mv = stamps[idx], moving[idx]
+    f = (f - moving_mean(ts, f, TREND_S))[mv]
+    a = (a - moving_mean(ts, a, TREND_S))[mv]
     if len(f) < 50 or np.sum(a * a) < 1e-6:
         return 0.0, float("nan"), float("nan")
     w = np.ones(len(f))
@@ -341,8 +354,9 @@ def align_imu(imu, enc_stamps, counts, m_per_count, T_gt_wheel, still, options: 
         notes.append(f"{source}: too little driving to check the accelerometer against the wheel; not used")
         out.reason = notes[-1]
         return out
-    fa = moving_mean(imu.stamps, out.accel_gt, SMOOTH_S)[moving]
-    aw = moving_mean(imu.stamps, a_gt, SMOOTH_S)[moving]
+    idx = _decimated(imu.stamps, moving)
+    fa = moving_mean(imu.stamps, out.accel_gt, SMOOTH_S, idx)
+    aw = moving_mean(imu.stamps, a_gt, SMOOTH_S, idx)
     out.fit_r2, out.fit_scale = fit_quality(fa, aw)
     signal = float(np.linalg.norm(aw.std(axis=0)))
     if signal < MIN_SIGNAL_MPS2:

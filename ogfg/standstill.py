@@ -140,9 +140,10 @@ def entry_exit_plausible(enc_stamps, counts, query_stamps, still, m_per_count, p
     return ok
 
 
-def window_stats(stamps, values, window_s, idx=None):
+def window_stats(stamps, values, window_s, idx=None, with_std: bool = True):
     """Mean and standard deviation of ``values`` (N,) or (N, k) over a centred time window around
-    the samples ``idx`` (default: all), sample-based, from prefix sums (O(N) + O(len(idx) log N))."""
+    the samples ``idx`` (default: all), sample-based, from prefix sums (O(N) + O(len(idx) log N));
+    ``with_std=False``: (mean, None)."""
     v = np.asarray(values, float)
     v2 = v.reshape(len(v), -1)
     t = np.asarray(stamps, np.int64)
@@ -152,12 +153,14 @@ def window_stats(stamps, values, window_s, idx=None):
     hi = np.searchsorted(t, q + half, side="right")
     n = (hi - lo)[:, None].astype(float)
     c1 = np.vstack([np.zeros((1, v2.shape[1])), np.cumsum(v2, axis=0)])
+    mean = (c1[hi] - c1[lo]) / n
+    shape = (len(q),) + v.shape[1:]
+    if not with_std:
+        return mean.reshape(shape), None
     # centre the squares on the global mean: prefix sums of squares lose no precision that way
     mu = v2.mean(axis=0)
     c2 = np.vstack([np.zeros((1, v2.shape[1])), np.cumsum((v2 - mu) ** 2, axis=0)])
-    mean = (c1[hi] - c1[lo]) / n
     var = np.maximum((c2[hi] - c2[lo]) / n - (mean - mu) ** 2, 0.0)
-    shape = (len(q),) + v.shape[1:]
     return mean.reshape(shape), np.sqrt(var).reshape(shape)
 
 

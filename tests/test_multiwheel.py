@@ -237,6 +237,24 @@ def test_bag_array_wheels_need_names_and_signs_apply(short, tmp_path):
 
 
 # ---- readers: CSV + column map -----------------------------------------------------------------
+def test_nanosecond_stamps_take_the_fast_csv_path(tmp_path, monkeypatch):
+    """19-digit ns stamps (truth.csv, users' logs) are parsed by the vectorised path, equal to the
+    per-row one; from 9e18 on the precise path decides."""
+    import ogfg.readers.csvtable as C
+    f = tmp_path / "t.csv"
+    st = 1630597331000000000 + np.arange(1000) * 5_000_017
+    f.write_text("t_ns,v\n" + "".join(f"{t},{k * 0.5}\n" for k, t in enumerate(st)))
+    fast = C.read_table(f, ["v"], stamp_column="t_ns", stamp_unit="ns")
+    monkeypatch.setattr(C, "_fast_parse", lambda *a: (_ for _ in ()).throw(C._Refused()))
+    slow = C.read_table(f, ["v"], stamp_column="t_ns", stamp_unit="ns")
+    assert np.array_equal(fast.stamps, st) and np.array_equal(slow.stamps, st) and np.array_equal(fast["v"], slow["v"])
+    monkeypatch.undo()
+    buf = np.frombuffer(b"9300000000000000000", np.uint8)
+    with pytest.raises(C._Refused):
+        C._fast_stamps(buf, np.array([0]), np.array([19]), "ns")
+
+
+
 def _csv_logs(folder, car):
     """The simulated car as a user's CSV logs: ticks per wheel (100 Hz), a yaw gyro in deg/s (200 Hz), GT."""
     d = car.drive

@@ -51,7 +51,7 @@ class Table:
 
 
 _MAX_SECONDS_DIGITS = 10   # 9_999_999_999 s (year 2286) still fits int64 nanoseconds
-_MAX_INT_DIGITS = 18       # integer stamps (us/ns): < 1e18 fits int64
+_MAX_INT_DIGITS = 18       # integer stamps (us/ns): 18 digits, or 19 below 9e18, fit int64 (ns of today: 19)
 _NON_BLANK = re.compile(rb"\S")
 
 
@@ -152,8 +152,10 @@ def _fast_stamps(buf: np.ndarray, a: np.ndarray, b: np.ndarray, unit: str) -> tu
         unit = "s" if ndot.any() else None
     elif unit != "s" and ndot.any():
         raise _Refused                                     # the precise path words the error
-    if p.max() > (_MAX_SECONDS_DIGITS if unit == "s" else _MAX_INT_DIGITS):
+    if p.max() > (_MAX_SECONDS_DIGITS if unit == "s" else _MAX_INT_DIGITS + 1):
         raise _Refused
+    if unit != "s" and np.any((p == _MAX_INT_DIGITS + 1) & (chars[0] > 56)):
+        raise _Refused                                     # 19 digits from 9e18 on may overflow int64
     whole = np.zeros(n, np.int64)
     frac = np.zeros(n, np.int64)
     for j, c in enumerate(chars):

@@ -193,7 +193,9 @@ def write_boreas(result: SimResult, out_dir, imu_file: str = "applanix/imu.csv")
         "description": "ogfg simulator output; the TRUE calibration is calib/ogfg_calib.yaml",
         "frames": {"gt": "Applanix (x right, y forward, z up); truth.csv poses in the local ENU plane "
                          "with origin enu_origin (UTM zone 17N easting, northing)",
-                   "wheel": "rear-left encoder wheel, x along its rolling direction",
+                   "wheel": ("rear-left encoder wheel, x along its rolling direction" if wheels is None else
+                             f"wheels {', '.join(wheels)} (x along their rolling direction; poses in "
+                             "calib/ogfg_calib.yaml wheels:); OG's wheel (wheel:): " + str(result.drive.encoder.name)),
                    "radar": "x forward, y right, z down (radar_poses.csv); ogfg uses its z-up twin",
                    "imu": meta["imu"]["frame"]},
         "truth_columns": header,

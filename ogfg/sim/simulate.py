@@ -2,7 +2,7 @@
 
 Deterministic from ``seed``: independent numpy Generators (``SeedSequence(seed).spawn``) for the
 route, the slip episodes, the IMU, the encoder, the pose stamps, the GT noise, the terrain, the IMU
-scale / misalignment errors and the vibration, so changing one model does not reshuffle the others'
+scale / misalignment errors, the vibration, the extra wheels' encoders and the single-wheel slip, so changing one model does not reshuffle the others'
 random numbers (the later streams are spawned after the older ones: the defaults draw exactly what
 they drew before those options existed).
 
@@ -18,6 +18,13 @@ Time base: the 200 Hz grid ``t0_ns + k * 5 ms`` (GT and IMU stamps; the IMU stam
 stamps lie between grid points; their values come from cubic Hermite interpolation of the grid with
 the exact derivatives (distance with the rolling speed, position with the velocity, heading with
 the yaw rate), i.e. O(dt^4) errors.
+
+Several encoder wheels: ``SimConfig.wheels`` (:class:`.vehicle.WheelSetParams`: a car's rear axle,
+a differential drive, a skid-steer; single-wheel slip :func:`.scenarios.wheel_slip`). Every wheel
+counts on the common encoder stamps (``Drive.encoders``, true scales and poses in
+``Calibration.wheels``), ``Drive.encoder`` is OG's wheel (``og_wheel``: one of them or their mean,
+:func:`ogfg.drive.mean_wheel`), ``Truth.wheels`` the per-wheel labels; the one-wheel truth fields
+describe OG's wheel, ``slip_kind`` the most severe over all wheels.
 
 Presets: :meth:`SimConfig.preset` / ``simulate(..., preset=NAME)`` (:mod:`.presets`).
 """

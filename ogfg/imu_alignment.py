@@ -124,6 +124,7 @@ class ImuAlignment:
         return lines + list(self.notes)
 
 
+# per-sample products use np.dot: numpy 2.4's ``@`` of an (N, 3) by a 3x3 takes a slow path (10x here)
 def _rot_z(a):
     c, s = np.cos(a), np.sin(a)
     return np.array([[c, -s], [s, c]])
@@ -213,9 +214,9 @@ def forward_yaw(stamps, f_xy, a_gt, moving) -> tuple[float, float, float]:
         cross = np.sum(w * (f[:, 0] * a[:, 1] - f[:, 1] * a[:, 0]))
         dot = np.sum(w * np.sum(f * a, axis=1))
         alpha = float(np.arctan2(cross, dot))
-        r = np.linalg.norm(f @ _rot_z(alpha).T - a, axis=1)
+        r = np.linalg.norm(np.dot(f, _rot_z(alpha).T) - a, axis=1)
         w = np.minimum(1.0, 0.3 / np.maximum(r, 1e-12))
-    return (alpha,) + fit_quality(f @ _rot_z(alpha).T, a)
+    return (alpha,) + fit_quality(np.dot(f, _rot_z(alpha).T), a)
 
 
 def fit_quality(pred, a) -> tuple[float, float]:
@@ -315,7 +316,7 @@ def align_imu(imu, enc_stamps, counts, m_per_count, T_gt_wheel, still, options: 
                 "average attitude; stops alone would take their slope for the mounting)")
     else:
         R, tsrc = np.eye(3), "not observable (gravity removed): assumed level"
-    f_level = acc @ R.T if three else np.column_stack([acc[:, :2], np.zeros(len(acc))])
+    f_level = np.dot(acc, R.T) if three else np.column_stack([acc[:, :2], np.zeros(len(acc))])
     if isinstance(o.yaw, str):
         alpha, _, _ = forward_yaw(imu.stamps, f_level[:, :2], a_gt, moving)
         ysrc = "fit of the specific force to the wheel's acceleration"
@@ -323,11 +324,11 @@ def align_imu(imu, enc_stamps, counts, m_per_count, T_gt_wheel, still, options: 
         alpha, ysrc = float(o.yaw), "given"
     # 3. mounting tilt: the mean up direction once the wheel's acceleration is taken out
     if auto_tilt and included and three:
-        a_level = a_gt @ _rot_z(alpha)                 # R(-alpha) a, row-wise
+        a_level = np.dot(a_gt, _rot_z(alpha))          # R(-alpha) a, row-wise
         up = (f_level - np.column_stack([a_level, np.zeros(len(a_level))])).mean(axis=0)
         R = level_rotation(up) @ R
-        f_level = acc @ R.T
-    w_level = gyro @ R.T if three else gyro
+        f_level = np.dot(acc, R.T)
+    w_level = np.dot(gyro, R.T) if three else gyro
     # the yaw rate about the vertical differs from the sensor z rate by 1 - cos(tilt) (1.5e-4 at 1 deg): below
     # GYRO_TILT_MIN the accelerometer bias (~0.05 m/s^2 = 0.3 deg of apparent tilt) and the route's mean grade
     # make the tilt as uncertain as its effect, so the gyro z axis is used as it is (OG stays the paper's on
@@ -342,14 +343,14 @@ def align_imu(imu, enc_stamps, counts, m_per_count, T_gt_wheel, still, options: 
         out.reason = notes[-1]
         return out
     # 4. grade / body tilt
-    a_level = a_gt @ _rot_z(alpha)                     # R(-alpha) a, row-wise
+    a_level = np.dot(a_gt, _rot_z(alpha))              # R(-alpha) a, row-wise
     if included and three:
         tau = track_tilt(imu.stamps, f_level, w_level, a_level, still, o.filter_tau_s, o.outlier_mps2)
         f_h = f_level[:, :2] - G0 * tau
         out.grade_max = float(np.max(np.linalg.norm(tau, axis=1)))
     else:
         f_h = f_level[:, :2]
-    out.accel_gt = f_h @ _rot_z(alpha).T
+    out.accel_gt = np.dot(f_h, _rot_z(alpha).T)
     if moving.sum() < 50:
         notes.append(f"{source}: too little driving to check the accelerometer against the wheel; not used")
         out.reason = notes[-1]

@@ -328,3 +328,24 @@ def test_cli_og_on_multi_wheel_folder_and_csv(short, tmp_path):
     assert main(["-q", "og", str(logs / "wheels.csv"), "--out", str(tmp_path / "o4")]) == 2
     with pytest.raises(InputError, match=r"nomap\.yaml: column map not found"):
         open_drive(logs / "wheels.csv", columns=logs / "nomap.yaml")
+
+
+# ---- the real Husky bag ------------------------------------------------------------------------
+def test_real_husky_bag_og_unchanged_and_its_wheels(husky_bag):
+    """The shared Husky bag carries the wheel odometry as nav_msgs/Odometry (no JointState): a one-wheel
+    drive, OG 4.27 % / ATE 4.59 m as measured before the multi-wheel model; a JointState with several
+    joints would be read as several wheels (skipped: the bag has none)."""
+    from ogfg.pipeline import evaluate
+    d = open_drive(husky_bag, wheel_topic="/husky_velocity_controller/odom", imu_up="y", gt_topic="/fix")
+    assert d.encoders == () and d.og_wheels == () and [w.name for w in d.wheels] == ["wheel"]
+    m = evaluate(d, run_og(d).trajectory)[3]
+    assert m["t_err_percent"] == pytest.approx(4.2699, abs=5e-4) and m["ate_rmse_m"] == pytest.approx(4.5916, abs=5e-4)
+
+
+def test_real_husky_bag_joint_states_become_wheels(husky_bag):
+    from ogfg.readers.rosbag import bag_info
+    joints = [t["topic"] for t in bag_info(husky_bag)["topics"] if t["type"] == "sensor_msgs/msg/JointState"]
+    if not joints:
+        pytest.skip("the shared Husky bag has no JointState topic (wheel odometry twist only)")
+    d = open_drive(husky_bag, wheel_topic=joints[0], wheel_mode="angle", wheel_radius=0.165, imu_up="y")
+    assert len(d.encoders) >= 2

@@ -307,6 +307,10 @@ def test_csv_logs_with_a_column_map_read_back_and_og_matches(car, tmp_path):
      r"wheels\.csv: row 10: column 'rr' is nan"),
     (lambda f: f.write_text("\n".join(L if i != 4 else L + ".25" for i, L in enumerate(f.read_text().splitlines())) + "\n"),
      r"wheels\.csv: row 5: column 'rr' \(rear_right\): .* is not an integer tick count"),
+    (lambda f: f.with_name("ogfg_columns.yaml").write_text(f.with_name("ogfg_columns.yaml").read_text()
+                                                           .replace("ticks: rl,", "ticks: rl, sign: -1,")),
+     r"wheels\.csv: rows 2-\d+: column 'rl' \(rear_left\): the wheel travels -\d+\.\d m \(backwards\); .*"
+     r"flip its sign .* in ogfg_columns\.yaml wheels\[0\]"),
 ])
 def test_csv_bad_input_names_file_row_and_column(car, tmp_path, edit, msg):
     folder = _csv_logs(tmp_path / "logs", car)

@@ -18,6 +18,7 @@
       - {name: right, ticks: enc_r, m_per_count: 0.0005, pose: [0.0, -0.28, 0.0]}
     og_wheel: mean              # several wheels: OG's wheel (ogfg.readers.wheels; default the mean of all)
     speed_integration: trapezoid  # speeds: trapezoid | interval (as the bag reader)
+    sequence: my_drive          # optional: the drive's name (default: the folder / file name)
     imu:
       gyro: [gx, gy, gz]        # columns of the x, y, z rate; or gyro_z: gz for a yaw gyro only
       gyro_unit: rad/s          # rad/s | deg/s
@@ -218,6 +219,11 @@ def read_csv_drive(path, columns=None, calib=None, og_wheel=None, max_gap_s: flo
             raise InputError(f"{t.path}: row {t.rows[i]}: column '{col}' ({name}): the wheel moves "
                              f"{step[i - 1]:.1f} m/s since row {t.rows[i - 1]} (limit {max_speed_mps:g}); wrong "
                              "scale or a glitch?")
+        net = float((c[-1] - c[0]) * mpc)
+        if net < -10.0:
+            raise InputError(f"{t.path}: rows {t.rows[0]}-{t.rows[-1]}: column '{col}' ({name}): the wheel travels "
+                             f"{net:+.1f} m (backwards); if it counts backwards when driving forward, flip its "
+                             f"sign (sign: -1 or 1) in {mp.name} {where}")
         pose = w.get("pose")
         if pose is not None:
             try:

@@ -152,6 +152,24 @@ _SAMPLE_FIELDS = ("stamps", "count_rate", "v_gt", "omega", "sequence", "lo", "hi
 SLIP_PAD_S = 1.0             # windows this close to a slipping one are left out of the compliance fit
 
 
+LEVER_STD_MAX = 0.2           # [m] formal std of the lever arm above which it counts as not observable
+
+
+def _lever_std(s: CalibrationSamples, params, loss: str, f_scale: float, lever_sign: float = 1.0) -> float:
+    """Largest formal std [m] of the lever arm (x, y) of the rigid model on these windows, at
+    ``params`` (inf when the turns do not determine it at all)."""
+    p = np.asarray(params[:4], float)
+    r = residuals(p, s, lever_sign)
+    J = jacobian(p, s, lever_sign)
+    w = _robust_weights(r, loss, f_scale)
+    sigma2 = max(float(np.sum(w * r * r) / max(r.size - 4, 1)), (0.1 * f_scale) ** 2)
+    try:
+        cov = np.linalg.inv(J.T @ (w[:, None] * J)) * sigma2
+    except np.linalg.LinAlgError:
+        return float("inf")
+    return float(np.sqrt(max(cov[1, 1], cov[2, 2], 0.0)))
+
+
 def slip_windows(s: CalibrationSamples, params, f_scale: float, lever_sign: float = 1.0) -> np.ndarray:
     """(N,) bool: windows within ``SLIP_PAD_S`` of one whose wheel speed is off the rigid model's by
     more than 3 ``f_scale`` along the wheel (forward: cornering compliance moves the wheel sideways
@@ -295,8 +313,8 @@ def _x_scale(x):
     return np.array([X_SCALE[0] * abs(x[0]), *X_SCALE[1:len(x)]])
 
 
-def _solve(s, x0, loss, f_scale, lever_sign):
-    """The robust fit from ``x0``. A compliance (5th parameter) is bounded to C <= 0: a rear axle that
+def _solve(s, x0, loss, f_scale, lever_sign, held=()):
+    """The robust fit from ``x0`` (parameters ``held``: indices kept at their ``x0`` values). A compliance (5th parameter) is bounded to C <= 0: a rear axle that
     carries the centripetal force slides out of the turn (``residuals``' lateral term ``C u^2
     omega`` is left-positive, so outward is C < 0); an inward fit is a lever-arm trade-off on drives
     whose turns do not separate the two (measured: corr(y, C) 0.99 on the campus route, +0.17 deg
@@ -305,11 +323,26 @@ def _solve(s, x0, loss, f_scale, lever_sign):
     bounds = (-np.inf, np.r_[np.full(4, np.inf), 0.0]) if len(x0) > 4 else (-np.inf, np.inf)
     if len(x0) > 4:
         x0 = np.r_[x0[:4], min(x0[4], 0.0)]
-    kw = dict(args=(s, lever_sign), jac=jacobian, x_scale=_x_scale(x0), method="trf", f_scale=f_scale,
-              bounds=bounds)
+    if not held:
+        return _solve_free(residuals, jacobian, s, x0, loss, f_scale, lever_sign, bounds, _x_scale(x0))
+    free = np.setdiff1d(np.arange(len(x0)), held)
+    full = x0.copy()
+
+    def expand(xf):
+        full[free] = xf
+        return full
+    sol = _solve_free(lambda xf, *a: residuals(expand(xf), *a), lambda xf, *a: jacobian(expand(xf), *a)[:, free],
+                      s, x0[free], loss, f_scale, lever_sign,
+                      (bounds[0], np.broadcast_to(bounds[1], x0.shape)[free]), _x_scale(x0)[free])
+    sol.x = expand(sol.x).copy()
+    return sol
+
+
+def _solve_free(fun, jac, s, x0, loss, f_scale, lever_sign, bounds, x_scale):
+    kw = dict(args=(s, lever_sign), jac=jac, x_scale=x_scale, method="trf", f_scale=f_scale, bounds=bounds)
     if loss == "cauchy":           # non-convex: start it from the convex-ish soft_l1 solution
-        x0 = least_squares(residuals, x0, loss="soft_l1", **kw).x
-    return least_squares(residuals, x0, loss=loss, **kw)
+        x0 = least_squares(fun, x0, loss="soft_l1", **kw).x
+    return least_squares(fun, x0, loss=loss, **kw)
 
 
 def _robust_weights(r, loss, f_scale):
@@ -617,6 +650,7 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
                          f"{', '.join(names)}; need at least {MIN_WINDOWS} (drive more, or lower --min-speed)")
     init = initial or Calibration(notes="Boreas defaults (ogfg.drive)")
     x0 = np.array([init.m_per_count, *init.T_gt_wheel])
+    held = ()
     if fit_compliance:
         # a drift's sideways slide looks like a huge compliance, which no robust loss then rejects:
         # the compliance is fitted on the windows away from wheel slip seen by the rigid fit
@@ -626,8 +660,19 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
             warnings.append(f"{int(slip.sum())} of {len(s)} windows ({100 * slip.mean():.1f} %) left out: within "
                             f"{SLIP_PAD_S:g} s of wheel slip (wheel speed off the GT's by > {3 * f_scale:g} m/s)")
             s = s.subset(~slip)
-        x0 = np.append(rigid.x if rigid.success else x0, 0.0)
-    sol = _solve(s, x0, loss, f_scale, lever_sign)
+        lever_std = _lever_std(s, x0, loss, f_scale, lever_sign)
+        if lever_std > LEVER_STD_MAX:
+            # no slip-free turns (every turn of a short drift drive can be a drift): the lever arm is not
+            # observable; held at the initial values rather than fitted to the slides
+            held = (1, 2)
+            warnings.append(f"the lever arm is not observable from the slip-free windows (formal std "
+                            f"{100 * min(lever_std, 1e4):.0f} cm: too few turns without slip): held at the initial "
+                            f"values ({x0[1]:+.3f}, {x0[2]:+.3f}) m, no compliance; calibrate on a drive with "
+                            "slip-free turns")
+            fit_compliance = False
+        else:
+            x0 = np.append(rigid.x if rigid.success else x0, 0.0)
+    sol = _solve(s, x0, loss, f_scale, lever_sign, held)
     if not sol.success or not np.all(np.isfinite(sol.x)) or sol.x[0] <= 0:
         raise InputError(f"calibrate: the fit did not converge ({sol.message}); check the data or --init")
     r = residuals(sol.x, s, lever_sign).reshape(-1, 2)
@@ -635,17 +680,21 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
     m, px, py, yaw = sol.x[:4]
     lat = se2.rotate(np.full(len(r), -yaw), r)[:, 1]
 
-    # formal std: (J^T W J)^-1 sigma^2 with the IRLS weights of the loss
-    J = jacobian(sol.x, s, lever_sign)
+    # formal std: (J^T W J)^-1 sigma^2 with the IRLS weights of the loss (held parameters: 0)
+    free = np.setdiff1d(np.arange(len(sol.x)), held)
+    J = jacobian(sol.x, s, lever_sign)[:, free]
     wts = _robust_weights(r.ravel(), loss, f_scale)
-    dof = max(r.size - len(sol.x), 1)
+    dof = max(r.size - len(free), 1)
     sigma2 = float(np.sum(wts * r.ravel() ** 2) / dof)
+    std_f = np.zeros(len(sol.x))
     try:
-        std_f = np.sqrt(np.diag(np.linalg.inv(J.T @ (wts[:, None] * J)) * sigma2))
+        std_f[free] = np.sqrt(np.diag(np.linalg.inv(J.T @ (wts[:, None] * J)) * sigma2))
     except np.linalg.LinAlgError:
-        std_f = np.full(len(sol.x), np.nan)
+        std_f[free] = np.nan
         warnings.append("the normal equations are singular (no turns?): the lever arm is not observable")
     std_formal = {k: float(v) for k, v in zip(PARAM_NAMES, std_f)}
+    if held:
+        std_method = "formal"          # the block bootstrap's machinery assumes every parameter is free
 
     method = "formal"
     std = dict(std_formal)

@@ -302,3 +302,15 @@ def test_old_calibration_still_works_on_a_new_sequence():
     assert abs(t["old"] - t["own"]) < 0.02
     assert t["old"] < t["true"] + 0.03
     assert t["defaults"] > 20 * t["old"]             # uncalibrated (scale 0.13 %, yaw 1.7 deg off) is far worse
+
+
+def test_lever_arm_is_held_when_every_turn_slips():
+    """150 s of campus drifts: every turn is a drift, so the slip-free windows carry no turn and the
+    lever arm is not observable (the fit once put it 10-23 m off): it is held at the initial values,
+    with a warning, and the scale still comes out."""
+    res = simulate("drift", "campus", seed=1, duration_s=150, gt_noise=APPLANIX_GT_NOISE)
+    init = Calibration(res.truth.calib.m_per_count * 1.001, (-0.7, -0.5, res.truth.calib.T_gt_wheel[2]))
+    r = calibrate([res.drive], initial=init, std_method="formal", time_offsets=False)
+    assert any("lever arm is not observable" in w for w in r.warnings), r.warnings
+    assert r.calibration.T_gt_wheel[:2] == (-0.7, -0.5) and r.compliance is None
+    assert abs(calibration_errors(r.calibration, res.truth.calib)["scale_percent"]) <= 0.05

@@ -3,7 +3,7 @@
 The dict has the same keys as the in-memory ``ogfg.sim`` truth where the file has them:
 ``stamps`` (int64 ns), ``pose`` (N, 3) GT frame in the local ENU plane, ``body_velocity``,
 ``yaw_rate``, ``gyro_bias`` (N, 3; only z is stored), ``slip_flag`` (bool), ``slip_kind`` (int8
-index into ``ogfg.sim.SLIP_KINDS``: none, longitudinal, lateral, lock, spin; older folders without
+index into ``ogfg.drive.SLIP_KINDS``: none, longitudinal, lateral, lock, spin; older folders without
 the column: absent), ``slip_long``, ``slip_lat`` [m/s], ``side_slip`` [rad], wheel speeds and
 distances, and for the 3-D truth ``altitude`` [m], ``roll``, ``pitch`` [rad, the vehicle body: left
 side up, nose up] and ``grade`` (rise per metre along the direction of travel). Several wheels:

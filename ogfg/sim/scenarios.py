@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..drive import SLIP_KINDS
 from .vehicle import PathState
 
 
@@ -135,7 +136,6 @@ class Slip:
 
 
 SCENARIOS = ("nominal", "snow", "drift", "locked_drift", "wheel_spin")
-SLIP_KINDS = ("none", "longitudinal", "lateral", "lock", "spin")
 _SEVERITY = np.array([0, 1, 2, 4, 3])          # per code: lock > spin > lateral > longitudinal
 
 

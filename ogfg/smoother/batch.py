@@ -60,15 +60,29 @@ class SmootherResult:
 
     def slip_flags(self) -> np.ndarray:
         """(K,) True where the interval's slip residual (or, without a slip state, its robust wheel
-        residual) lies beyond the factor's 99 % chi-square gate at the solution. With the default
-        tuning this is weight < 0.5 for Cauchy (k = gate) and weight < 0.25 for GNC-GM at mu = 1."""
+        residual), or any individual wheel's contrast (several wheels: :meth:`wheel_flags`), lies beyond
+        the factor's 99 % chi-square gate at the solution. With the default tuning this is weight < 0.5
+        for Cauchy (k = gate) and weight < 0.25 for GNC-GM at mu = 1."""
         prob = self.model.problem
+        out = np.zeros(len(self.model.pre), dtype=bool)
         for name in ("slip", "wheel"):
             g = next((g for g in prob.groups if g.name == name), None)
             if g is not None and (name == "slip" or g.robust is not None or g.gnc):
-                e = np.linalg.norm(g.whitened(self.state, False)[0], axis=1)
-                return e * e > g.chi2
-        return np.zeros(len(self.model.pre), dtype=bool)
+                out = self._beyond_gate(g)
+                break
+        for f in self.wheel_flags().values():
+            out |= f
+        return out
+
+    def wheel_flags(self) -> dict:
+        """{wheel name: (K,) bool} of a multi-wheel drive: the wheel's contrast factor (its distance
+        minus the wheels' mean, ``model._multiwheel_groups``) beyond its 99 % gate; {} otherwise."""
+        return {g.name.split(":", 1)[1]: self._beyond_gate(g) for g in self.model.problem.groups
+                if g.name.startswith("wheels:")}
+
+    def _beyond_gate(self, g) -> np.ndarray:
+        e = np.linalg.norm(g.whitened(self.state, False)[0], axis=1)
+        return e * e > g.chi2
 
     def slip_kinds(self) -> np.ndarray:
         """(K,) int8 index into :data:`ogfg.drive.SLIP_KINDS` per interval (0 where not flagged): see

@@ -17,7 +17,12 @@ Factors (``SmootherOptions`` switches them):
 * zero velocity: V = 0 at standstill (:mod:`ogfg.standstill`: every sensor agrees), robust;
 * slip prior U_i ~ 0: **the robust factor** (Cauchy/Huber/... or GNC): an interval whose wheel
   disagrees with the redundant information gets a non-zero slip and a low weight (the slip flag);
-* GNSS position fixes (optional), robust.
+* GNSS position fixes (optional), robust;
+* several wheels (``Drive.wheels`` with known poses; ``SmootherOptions.wheels``): each wheel's rolling
+  distance minus the wheels' mean against the same contrast predicted from (X_i, X_j) and the wheel
+  poses (:mod:`factors.wheels`), one robust 1-D factor per wheel and interval -- the yaw from the
+  wheel difference competes with the gyro, the distances with each other. OG's wheel (their mean)
+  stays in the wheel+gyro factor, so no rotation is counted twice.
 Without redundancy (no accelerometer/motion prior/GNSS) the graph is a tree with zero residual:
 the observability report says so and no slip state is created.
 """
@@ -31,6 +36,7 @@ import numpy as np
 from factors import imu2d, se2
 from factors import preintegration as P
 from factors import wheel_gyro
+from factors import wheels as W
 
 from ..drive import Drive
 from ..og import OdometrySteps
@@ -70,6 +76,7 @@ class SmootherOptions:
     sigma_nhc: float = 0.05            # lateral velocity at the wheel [m/s]
     sigma_zupt: float = 0.01           # velocity at standstill [m/s]
     sigma_slip: float = 0.03           # slip velocity prior [m/s] (slip-free jitter; gate 3.03 sigma = 0.09 m/s)
+    wheels: bool = True                # several wheels with known poses: a robust contrast factor per wheel
     gnss_lever: tuple = (0.0, 0.0)     # antenna in the GT frame [m]
     gnss_robust: str = "huber"         # GNSS kernel: convex by default, so fixes are never dropped from a poor
                                        # start (a redescending kernel or GNC rejects them when the wheel is stiff)
@@ -143,7 +150,15 @@ def redundancy_sources(opt: SmootherOptions, drive: Drive) -> list[str]:
         out.append("GNSS")
     if opt.gnss_velocity is not None and (opt.accel or opt.motion_prior):
         out.append("GNSS velocity")
+    if opt.wheels and _contrast_wheels(drive):
+        out.append(f"{len(drive.wheels)} wheels")
     return out
+
+
+def _contrast_wheels(drive: Drive) -> tuple:
+    """The individual wheels the contrast factors use: two or more, every pose known."""
+    w = drive.wheels
+    return w if len(w) >= 2 and all(x.T_gt_wheel is not None for x in w) else ()
 
 
 def resolve_options(opt: SmootherOptions, steps: OdometrySteps) -> tuple[SmootherOptions, list[str]]:
@@ -271,7 +286,7 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
         init.V = se2.rotate(-init.X[:, 2], vw)
 
     c = _Ctx(drive, steps, opt, kf, stamps, pre, init, _still_intervals(steps.still, kf), use_V, use_U, bool(red))
-    groups = _wheel_groups(c) + _bias_groups(c)
+    groups = _wheel_groups(c) + _multiwheel_groups(c) + _bias_groups(c)
     acc = None
     if use_V:
         acc, g = _accel_groups(c)
@@ -286,6 +301,37 @@ def _wheel_groups(c: _Ctx) -> list[FactorGroup]:
     wheel_robust = opt.robust if (not c.use_U and c.redundant and opt.robust != "none") else None
     return [_group("wheel", 3, c.idx, partial(_wheel_fn, T_gw=c.T_gw, use_U=c.use_U), _sqrt_info(pre.cov),
                    wheel_robust, opt, dT=pre.dT, J_b=pre.J_b, J_slip=pre.J_slip, b_ref=pre.b_ref)]
+
+
+def _multiwheel_groups(c: _Ctx) -> list[FactorGroup]:
+    """Every individual wheel's contrast (its distance minus the wheels' mean) per interval, one robust
+    1-D group per wheel (``wheels:<name>``: its weight is that wheel's slip flag). Noise: the wheel
+    distance density ``sigma_dist`` over the mean distance plus the quantisation of both ends, the
+    same for every wheel (which makes the N contrast rows exact, :func:`factors.wheels.contrasts`)."""
+    wheels = _contrast_wheels(c.drive) if c.opt.wheels else ()
+    if not wheels:
+        return []
+    t0 = int(c.stamps[0])
+    q = (c.stamps - t0).astype(float)
+    d = np.column_stack([w.m_per_count * np.diff(np.interp(q, (w.encoder.stamps - t0).astype(float),
+                                                           w.encoder.counts.astype(float))) for w in wheels])
+    quant = np.mean([w.m_per_count for w in wheels]) / np.sqrt(12.0) if c.opt.sigma_quant is None else c.opt.sigma_quant
+    sig = np.sqrt(c.opt.sigma_dist ** 2 * np.abs(d).mean(axis=1) + 2.0 * quant ** 2)
+    G = np.array([w.T_gt_wheel for w in wheels], float)
+    meas = W.contrasts(d)
+    return [_group(f"wheels:{w.name}", 1, c.idx, partial(_contrast_fn, G=G, wheel=i), (1.0 / sig)[:, None, None],
+                   c.robust, c.opt, contrast=meas[:, i:i + 1]) for i, w in enumerate(wheels)]
+
+
+def _contrast_fn(s: State, kf, D, jac, G, wheel):
+    out = W.rolling_distances(s.X[kf], s.X[kf + 1], G, jac)
+    d = out[0] if jac else out
+    r = (d[:, wheel] - d.mean(axis=1))[:, None] - D["contrast"]
+    if not jac:
+        return r
+    J0, J1 = out[1], out[2]
+    return r, {("X", 0): (J0[:, wheel] - J0.mean(axis=1))[:, None, :],
+               ("X", 1): (J1[:, wheel] - J1.mean(axis=1))[:, None, :]}
 
 
 def _bias_groups(c: _Ctx) -> list[FactorGroup]:

@@ -1,0 +1,108 @@
+"""Several wheels in the smoother: the rolling-distance math (factors/wheels.py), the contrast factors
+(one robust 1-D factor per wheel), OG as the special case, slip found from the wheels alone."""
+import numpy as np
+import pytest
+from conftest import perturbed
+
+from factors import se2
+from factors.wheels import contrasts, rolling_distances
+from ogfg.og import run_og
+from ogfg.sim import simulate
+from ogfg.sim.vehicle import WheelSetParams
+from ogfg.smoother import SmootherOptions, build_model, smooth
+from ogfg.smoother.outputs import flag_scores, interval_labels
+
+WHEELS_ONLY = SmootherOptions(accel=False, motion_prior=False)     # two wheels + the gyro, nothing else
+
+
+@pytest.fixture(scope="module")
+def ice_drive():
+    """A differential drive, 300 s; one wheel loses grip on ice patches (single-wheel slip)."""
+    r = simulate("nominal", "suburbs", 1, duration_s=300, wheels=WheelSetParams("diff_drive", slip=("ice",)))
+    return r.drive, run_og(r.drive)
+
+
+def test_rolling_distance_is_the_arc_and_its_jacobians_are_exact():
+    # a circular arc of length L and turn phi: the centre wheel rolls L, one 0.5 m to the left L - 0.5 phi
+    L, phi = 2.0, 0.5
+    rel = np.array([[L * np.sin(phi) / phi, L * (1 - np.cos(phi)) / phi, phi]])
+    G = np.array([[0.0, 0.0, 0.0], [0.0, 0.5, 0.0], [0.3, -0.5, 0.0]])
+    d = rolling_distances(np.zeros((1, 3)), rel, G)
+    assert np.allclose(d[0], [L, L - 0.5 * phi, L + 0.5 * phi], atol=1e-12)
+    assert np.allclose(contrasts(d).sum(axis=1), 0.0)
+    rng = np.random.default_rng(0)
+    K = 40
+    X0 = np.column_stack([rng.normal(0, 10, (K, 2)), rng.uniform(-3, 3, K)])
+    step = np.column_stack([rng.uniform(0, 2, K), rng.normal(0, 0.05, K), rng.normal(0, 0.3, K)])
+    step[:5, 2] = rng.normal(0, 1e-5, 5)                      # the series branch near phi = 0
+    X1 = se2.compose(X0, step)
+    G = np.column_stack([rng.normal(0, 1, (4, 2)), rng.uniform(-3, 3, 4)])
+    _, J0, J1 = rolling_distances(X0, X1, G, True)
+    h = 1e-6
+    for which, J in ((0, J0), (1, J1)):
+        for c in range(3):
+            dv = np.zeros((K, 3))
+            dv[:, c] = h
+            a, b = ((se2.compose(X0, se2.exp(dv)), X1), (se2.compose(X0, se2.exp(-dv)), X1)) if which == 0 else \
+                ((X0, se2.compose(X1, se2.exp(dv))), (X0, se2.compose(X1, se2.exp(-dv))))
+            num = (rolling_distances(*a, G) - rolling_distances(*b, G)) / (2 * h)
+            assert np.abs(num - J[:, :, c]).max() < 1e-7, (which, c)
+
+
+def test_contrast_factors_jacobians_match_finite_differences(ice_drive):
+    drive, og = ice_drive
+    model = build_model(drive, og.steps, SmootherOptions(robust="cauchy"))
+    groups = [g for g in model.problem.groups if g.name.startswith("wheels:")]
+    assert [g.name for g in groups] == ["wheels:left", "wheels:right"]
+    s = perturbed(model.init)
+    for g in groups:
+        sub = g.subset(np.arange(0, len(g), 2)[:30])
+        _, H = sub.evaluate(s, True)
+        assert set(H) == {("X", 0), ("X", 1)}
+        for (block, off), J in H.items():
+            for c in range(3):
+                def moved(h):
+                    t = s.copy()
+                    dd = np.zeros((len(sub.kf), 3))
+                    dd[:, c] = h
+                    t.X[sub.kf + off] = se2.compose(t.X[sub.kf + off], se2.exp(dd))
+                    return sub.evaluate(t, False)
+                num = (moved(1e-6) - moved(-1e-6)) / 2e-6
+                assert np.abs(num - J[:, :, c]).max() < 1e-5 * max(1.0, np.abs(J[:, :, c]).max()), (g.name, off, c)
+    # the two contrasts of a pair are each other's negatives: one rank of information, not two
+    r = [g.evaluate(model.init, False)[:, 0] for g in groups]
+    assert np.allclose(r[0], -r[1], atol=1e-12)
+
+
+def test_og_stays_the_special_case_without_the_wheel_factors(ice_drive):
+    drive, og = ice_drive
+    res = smooth(drive, SmootherOptions(accel=False, motion_prior=False, fix_bias=True, wheels=False), og=og,
+                 covariances=False)
+    assert not any(g.name.startswith("wheels:") for g in res.model.problem.groups)
+    assert np.abs(res.trajectory.poses[:, :2] - og.trajectory.poses[:, :2]).max() <= 1e-9
+    # a one-wheel drive has no contrast factors at all
+    one = simulate("nominal", "suburbs", 1, duration_s=60).drive
+    m = build_model(one, run_og(one).steps, SmootherOptions())
+    assert not any(g.name.startswith("wheels:") for g in m.problem.groups)
+
+
+def test_single_wheel_slip_is_found_from_two_wheels_and_the_gyro_alone(ice_drive):
+    """No accelerometer, no motion prior: the wheel difference against the gyro's yaw is the only
+    redundancy, and it exposes a wheel on ice (issue 10: F1 >= 0.8 on the simulator's episodes)."""
+    drive, og = ice_drive
+    res = smooth(drive, WHEELS_ONLY, og=og, covariances=False)
+    assert res.model.redundancy == ["2 wheels"]
+    assert "redundancy from: 2 wheels" in res.report[0]
+    lab = interval_labels(res)
+    fs = flag_scores(res.slip_flags(), lab["flag"])
+    assert fs["f1"] >= 0.8 and fs["episodes_detected"] == fs["episodes"] > 0, fs
+    assert set(res.wheel_flags()) == {"left", "right"}
+    # without the second wheel the same drive has no redundancy and nothing is found
+    none = smooth(drive, SmootherOptions(accel=False, motion_prior=False, wheels=False), og=og, covariances=False)
+    assert not none.slip_flags().any()
+
+
+def test_no_false_flags_on_a_slip_free_two_wheel_drive():
+    r = simulate("nominal", "campus", 2, duration_s=200, wheels=WheelSetParams("rear_axle"))
+    res = smooth(r.drive, WHEELS_ONLY, og=run_og(r.drive), covariances=False)
+    assert res.slip_flags().mean() <= 0.01

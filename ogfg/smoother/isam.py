@@ -23,7 +23,7 @@ keyframes per ``ISAM2.update``:
   is replaced, ``update(new, Values(), removeFactorIndices)``. Online, every ``refresh_every``
   keyframes over the last ``refresh_window`` keyframes; at the end of the drive over the whole drive,
   pass after pass, until no instance is stale: neither its value (``final_tol`` sigma) nor its slope
-  (its headings turned, or its sqrt robust weight changed relatively, by more than ``final_theta_tol``
+  (its headings turned, or its sqrt robust weight changed, by more than ``final_theta_tol``
   since its linearisation: a stale Jacobian moves the fixed point even when the value still fits) -- only the stale ones are relinearised (no batch
   Gauss-Newton in disguise), and iSAM2's own incremental elimination does the rest. The fixed point is
   the batch optimum (``tests/test_isam.py``: <= 1e-6 m).
@@ -186,14 +186,16 @@ class _Group:
         return J, -rw
 
     def reweighted(self, sel, state: State) -> np.ndarray:
-        """(n,) relative change of the sqrt robust weight since linearisation: the slope of a robust
-        factor (sqrt(w) J) goes stale with it even where its weighted residual saturates."""
+        """(n,) change of the sqrt robust weight (<= 1) since linearisation: the slope of a robust
+        factor (sqrt(w) J) goes stale with it even where its weighted residual saturates. Absolute,
+        not relative: an outlier's tiny weight creeps for many IRLS passes without moving anything
+        (a wheel on ice: 50 passes of 1e-8 relative changes, positions still within 3e-7 m)."""
         if len(sel) == 0 or self.g.robust is None:
             return np.zeros(len(sel))
         sub = self.g.subset(sel)
         rw = np.einsum("nij,nj->ni", sub.sqrt_info, sub.evaluate(state, False))
         sw = np.sqrt(sub.robust_weights(np.linalg.norm(rw, axis=1)))
-        return np.abs(sw - self.sw[sel]) / np.maximum(self.sw[sel], 1e-12)
+        return np.abs(sw - self.sw[sel])
 
     def turned(self, sel, state: State) -> np.ndarray:
         """(n,) largest |theta - theta_lin| of the instances' keyframes [rad]: in this chart a factor's
@@ -381,7 +383,7 @@ def default_isam_params(wildfire: float = 1e-2) -> gtsam.ISAM2Params:
 def _stale(groups, pair_fidx, est, lo: int, hi: int, tol: float, theta_tol: float = np.inf) -> np.ndarray:
     """Pairs in [lo, hi) with a factor in iSAM2 holding a refreshable instance whose linear model is off
     by more than ``tol`` sigma at ``est`` (value) or whose slope is stale: its headings turned by more
-    than ``theta_tol`` rad, or its sqrt robust weight changed by more than that fraction, since its
+    than ``theta_tol`` rad, or its sqrt robust weight changed by more than that, since its
     linearisation."""
     out = []
     for gs in groups:

@@ -501,7 +501,8 @@ def cmd_smooth(args):
     check_out_dir(args.out)
     accel = None if args.accel == "auto" else args.accel == "on"
     opt = SmootherOptions(keyframe_period_s=args.keyframe, robust=args.robust, accel=accel,
-                          motion_prior=False if args.no_motion_prior else None, nhc=not args.no_nhc, slip_state=not args.no_slip_state, fix_bias=args.fix_bias)
+                          motion_prior=False if args.no_motion_prior else None, nhc=not args.no_nhc, slip_state=not args.no_slip_state, fix_bias=args.fix_bias,
+                          wheels=not args.no_wheel_contrasts)
     drive, res, outputs = run_smooth_on_folder(args.seq_dir, args.out, opt, calib=args.calib, gyro=args.gyro,
                                                bias_params=_bias_params(args),
                                                incremental=args.isam2, gnss_sigma=args.gnss_from_gt,
@@ -540,6 +541,8 @@ def _add_smooth_parser(sub):
                    help="no constant-velocity motion prior when there is no accelerometer")
     p.add_argument("--no-nhc", action="store_true", help="no non-holonomic constraint")
     p.add_argument("--no-slip-state", action="store_true", help="robust wheel factors instead of slip states")
+    p.add_argument("--no-wheel-contrasts", action="store_true",
+                   help="several wheels: do not use the individual wheels (only OG's wheel, their mean)")
     p.add_argument("--fix-bias", action="store_true", help="hold the gyro bias at OG's estimate")
     p.add_argument("--isam2", action="store_true", help="incremental iSAM2 instead of batch")
     _add_og_options(p)

@@ -106,3 +106,28 @@ def test_no_false_flags_on_a_slip_free_two_wheel_drive():
     r = simulate("nominal", "campus", 2, duration_s=200, wheels=WheelSetParams("rear_axle"))
     res = smooth(r.drive, WHEELS_ONLY, og=run_og(r.drive), covariances=False)
     assert res.slip_flags().mean() <= 0.01
+
+
+def test_slip_csv_has_a_flag_per_wheel(ice_drive, tmp_path):
+    from ogfg.smoother.outputs import slip_table
+    drive, og = ice_drive
+    res = smooth(drive, WHEELS_ONLY, og=og, covariances=False)
+    cols = slip_table(res)
+    assert {"flag_left", "flag_right"} <= set(cols)
+    assert np.array_equal(cols["flag"].astype(bool), cols["flag_left"].astype(bool) | cols["flag_right"].astype(bool))
+
+
+def test_cli_smooth_uses_the_wheels_and_can_leave_them_out(tmp_path):
+    import csv
+
+    from ogfg.cli import main
+    sim = tmp_path / "sim"
+    assert main(["-q", "simulate", "--scenario", "nominal", "--route", "suburbs", "--seed", "1", "--duration", "120",
+                 "--wheels", "diff_drive", "--wheel-slip", "ice", "--out", str(sim)]) == 0
+    for flag, expect in (([], True), (["--no-wheel-contrasts"], False)):
+        out = tmp_path / f"out{len(flag)}"
+        assert main(["-q", "smooth", str(sim), "--out", str(out), "--accel", "off", "--no-motion-prior", "--no-plots",
+                     *flag]) == 0
+        header = next(csv.reader(open(out / "slip.csv")))
+        assert ("flag_left" in header) == expect
+        assert ("2 wheels" in (out / "smoother_report.txt").read_text()) == expect

@@ -67,6 +67,8 @@ def slip_table(result: SmootherResult) -> dict:
             "slip_long_mps": U[:, 0], "slip_lat_mps": U[:, 1], "wheel_speed_mps": rolling,
             "ground_speed_mps": ground, "standstill": result.model.still.astype(int),
             "standstill_rejected": result.standstill_rejected().astype(int)}
+    for name, f in result.wheel_flags().items():        # several wheels: each one's contrast flag
+        cols[f"flag_{name}"] = f.astype(int)
     lab = interval_labels(result)
     if lab is not None:
         cols.update({"true_flag": lab["flag"].astype(int), "true_slip_long_mps": lab["slip_long"],

@@ -138,3 +138,14 @@ def test_demo_report_quick(tmp_path):
     md = (tmp_path / "demo.md").read_text()
     assert "translation error [%]" in md and "slip episodes found / true" in md and "wall time" in md
     assert (tmp_path / "demo_trajectory.png").stat().st_size > 10_000
+
+
+def test_table_wheels_quick(tmp_path):
+    run_script("table_wheels", "--quick", "--out", tmp_path)
+    rows = {(r["vehicle"], r["wheels"], r["imu"]): r for r in read_csv(tmp_path / "table_wheels.csv")}
+    assert (tmp_path / "table_wheels.md").is_file()
+    for vehicle, n in (("car", "2"), ("diff_drive", "2"), ("skid_steer", "4")):
+        # slip from the wheels alone (no accelerometer): found; one wheel alone finds nothing
+        assert num(rows[(vehicle, n, "no accel")]["flag F1"]) >= 0.8
+        assert rows[(vehicle, "1", "no accel")]["redundancy"] == "none"
+        assert num(rows[(vehicle, "1", "no accel")]["flag F1"]) == 0.0

@@ -176,6 +176,12 @@ def slip_windows(s: CalibrationSamples, params, f_scale: float, lever_sign: floa
     only, so this is wheel slip -- a drift's locked or braked wheel, a spin, snow)."""
     r = residuals(params[:4], s, lever_sign).reshape(-1, 2)
     bad = np.abs(se2.rotate(np.full(len(r), -params[3]), r)[:, 0]) > 3.0 * f_scale
+    return near_flagged(s, bad, SLIP_PAD_S)
+
+
+def near_flagged(s, bad: np.ndarray, pad_s: float) -> np.ndarray:
+    """(N,) bool: windows of ``s`` (``stamps`` int64 ns, ``sequence``) within ``pad_s`` seconds of a
+    ``bad`` one of the same drive (the flagged ones included)."""
     out = np.zeros(len(s), bool)
     for q in np.unique(s.sequence):               # a loop per drive
         i = np.flatnonzero(s.sequence == q)
@@ -183,7 +189,7 @@ def slip_windows(s: CalibrationSamples, params, f_scale: float, lever_sign: floa
         if len(tb):
             k = np.searchsorted(tb, s.stamps[i])
             gap = np.minimum(np.abs(s.stamps[i] - tb[np.maximum(k - 1, 0)]), np.abs(tb[np.minimum(k, len(tb) - 1)] - s.stamps[i]))
-            out[i] = gap <= SLIP_PAD_S * 1e9
+            out[i] = gap <= pad_s * 1e9
     return out
 
 
@@ -250,14 +256,8 @@ def calibration_samples(drive: Drive, window_s: float = 0.2, min_speed: float = 
         raise InputError(f"{drive.sequence}: fewer than 2 encoder samples")
     enc_t = drive.encoder.stamps + int(round(time_offset_s * 1e9))
     g_t = gt.trajectory.stamps
-    t0 = max(enc_t[0], g_t[0])
-    t1 = min(enc_t[-1], g_t[-1])
-    w = int(round(window_s * 1e9))
-    lo = np.arange(t0, t1 - w, w, dtype=np.int64)
-    if len(lo) < 10:
-        raise InputError(f"{drive.sequence}: encoder and ground truth overlap for only {max(t1 - t0, 0) * 1e-9:.1f} s "
-                         f"(fewer than 10 windows of {window_s} s)")
-    hi = lo + w
+    lo, hi = window_grid(enc_t, g_t, window_s, f"{drive.sequence}: encoder and ground truth")
+    w = int(hi[0] - lo[0])
     ef = (enc_t - enc_t[0]).astype(float)
     c = drive.encoder.counts.astype(float)
     rate = (np.interp((hi - enc_t[0]).astype(float), ef, c) - np.interp((lo - enc_t[0]).astype(float), ef, c)) / (w * 1e-9)
@@ -267,6 +267,17 @@ def calibration_samples(drive: Drive, window_s: float = 0.2, min_speed: float = 
     keep = speed > min_speed
     return CalibrationSamples(((lo + hi) // 2)[keep], rate[keep], v[keep], om[keep],
                               np.full(int(keep.sum()), index), lo[keep], hi[keep], speed[keep])
+
+
+def window_grid(a_stamps, b_stamps, window_s: float, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Non-overlapping windows ``[lo, hi)`` (int64 ns) of ``window_s`` over the span two streams share;
+    InputError (``what``: e.g. "DRIVE: encoder and ground truth") for fewer than 10 windows."""
+    t0, t1 = max(a_stamps[0], b_stamps[0]), min(a_stamps[-1], b_stamps[-1])
+    w = int(round(window_s * 1e9))
+    lo = np.arange(t0, t1 - w, w, dtype=np.int64)
+    if len(lo) < 10:
+        raise InputError(f"{what} overlap for only {max(t1 - t0, 0) * 1e-9:.1f} s (fewer than 10 windows of {window_s} s)")
+    return lo, lo + w
 
 
 def residuals(params, s: CalibrationSamples, lever_sign: float = 1.0) -> np.ndarray:
@@ -585,11 +596,15 @@ def honest_std(replicates: np.ndarray, n_blocks: int, shares: np.ndarray | None 
     return np.std(replicates, axis=0, ddof=1) * k, k
 
 
-def block_variance_shares(H_blocks: np.ndarray) -> np.ndarray:
+def block_variance_shares(H_blocks: np.ndarray, G: np.ndarray | None = None) -> np.ndarray:
     """Expected share of every block in each parameter's variance (n_blocks, P): the diagonal of
     ``H^-1 H_b H^-1`` with H_b the block's information matrix and H their sum (for errors of one
-    level; the realised squared influences would understate the spread by the noise's kurtosis)."""
+    level; the realised squared influences would understate the spread by the noise's kurtosis).
+    With ``G`` (P, M): the shares of the M linear functions ``G^T params`` instead (n_blocks, M)."""
     Hi = np.linalg.inv(H_blocks.sum(axis=0))
+    if G is not None:
+        Hi = Hi @ np.asarray(G, float)
+        return np.einsum("im,bij,jm->bm", Hi, H_blocks, Hi)
     return np.einsum("ij,bjk,ki->bi", Hi, H_blocks, Hi)
 
 
@@ -601,6 +616,16 @@ def _window_information(s: CalibrationSamples, params, blocks, loss, f_scale, le
     H = np.zeros((int(blocks.max()) + 1,) + Hi.shape[1:])
     np.add.at(H, blocks, Hi)
     return H
+
+
+def check_fit_options(what: str, loss: str, f_scale: float, std_method: str):
+    """InputError (prefixed ``what``) for a robust loss, loss scale or std method the fits do not know."""
+    if loss not in ("linear", "soft_l1", "huber", "cauchy"):
+        raise InputError(f"{what}: loss must be linear, soft_l1, huber or cauchy, got {loss!r}")
+    if not f_scale > 0:
+        raise InputError(f"{what}: f_scale must be positive, got {f_scale}")
+    if std_method not in ("bootstrap", "formal"):
+        raise InputError(f"{what}: std_method must be 'bootstrap' or 'formal', got {std_method!r}")
 
 
 def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s: float = 0.2,
@@ -623,12 +648,7 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
     whose GT has no body rates use the planar model (``fit_dict()['wheel_z_m']`` says which)."""
     if not drives:
         raise InputError("calibrate: no drives given")
-    if loss not in ("linear", "soft_l1", "huber", "cauchy"):
-        raise InputError(f"calibrate: loss must be linear, soft_l1, huber or cauchy, got {loss!r}")
-    if not f_scale > 0:
-        raise InputError(f"calibrate: f_scale must be positive, got {f_scale}")
-    if std_method not in ("bootstrap", "formal"):
-        raise InputError(f"calibrate: std_method must be 'bootstrap' or 'formal', got {std_method!r}")
+    check_fit_options("calibrate", loss, f_scale, std_method)
     if not min_speed >= 0:
         raise InputError(f"calibrate: min_speed must be >= 0, got {min_speed}")
     if wheel_z is not None and not np.isfinite(wheel_z):

@@ -387,11 +387,13 @@ def cmd_calibrate(args):
     # Boreas folders start from the Boreas defaults (never the folder's own file: for simulated
     # folders that is the truth); bags from what the reader makes of the bag options
     reader_calib = init or (Calibration(notes="Boreas defaults (ogfg.drive)") if boreas else None)
+    if args.method == "gyro":          # no GT: the recording's own calibration holds the absolute scale and poses
+        reader_calib = init
     drives, notes = [], []
     for seq in args.seq_dirs:
         with progress.stage(f"reading {seq}"):
             d = open_drive(seq, calib=reader_calib, **_bag_options(args))
-        if d.gt is None:
+        if d.gt is None and args.method != "gyro":
             why = "; ".join(w.split(": ", 1)[-1] for w in d.meta.get("warnings", []) if "ground truth" in w)
             raise InputError(f"{seq}: no ground truth to calibrate against"
                              + (f" ({why})" if why else "")
@@ -400,11 +402,15 @@ def cmd_calibrate(args):
         drives.append(d)
     for w in notes:                                   # the readers' warnings reach the user
         print(f"warning: {w}", file=sys.stderr)
+    if args.method == "gyro":
+        return _calibrate_wheels(args, drives, init, t0, gyro=True)
     no_vel = [d.sequence for d in drives if d.gt.body_velocity is None or d.gt.yaw_rate is None]
     method = args.method if args.method != "auto" else ("positions" if no_vel else "velocity")
     if method == "velocity" and no_vel:
         raise InputError(f"calibrate: {', '.join(no_vel)}: the ground truth has positions only (no velocity); "
                          "use --method positions (or auto)")
+    if method == "velocity" and any(d.encoders for d in drives):
+        return _calibrate_wheels(args, drives, init, t0, gyro=False)
     start = init or (Calibration(notes="Boreas defaults (ogfg.drive)") if boreas else drives[0].calib)
     with progress.stage(f"calibrating on {len(drives)} recording(s) from GT {method}"):
         if method == "velocity":
@@ -416,6 +422,26 @@ def cmd_calibrate(args):
                                       f_scale=args.f_scale, std_method=args.std, n_boot=args.n_boot or 200)
     path = save_result(res, args.out)
     print(res.summary(truth=simulated_truth(args.seq_dirs[0]) if boreas else None))
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    print(f"wrote {path} (calibrated in {time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+def _calibrate_wheels(args, drives, init, t0, gyro: bool):
+    """Several wheels (``ogfg.calibration_wheels``): per-wheel fits from GT velocities, or (``--method gyro``)
+    scale ratios and effective track from the wheels and the gyro."""
+    from .calibration import save_result, simulated_truth
+    from .calibration_wheels import calibrate_wheels, calibrate_wheels_gyro, simulated_track_scale
+    kw = dict(window_s=args.window, loss=args.loss, f_scale=0.05 if args.f_scale is None else args.f_scale,
+              std_method=args.std, n_boot=args.n_boot or 100, block_s=args.block)
+    with progress.stage(f"calibrating {len(drives[0].encoders)} wheels on {len(drives)} recording(s) from "
+                        + ("the wheels and the gyro (no GT)" if gyro else "GT velocities")):
+        res = (calibrate_wheels_gyro(drives, initial=init, **kw) if gyro else
+               calibrate_wheels(drives, initial=init, min_speed=args.min_speed, **kw))
+    path = save_result(res, args.out)
+    seq = args.seq_dirs[0]
+    print(res.summary(truth=simulated_truth(seq), truth_track_scale=simulated_track_scale(seq)))
     for w in res.warnings:
         print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {path} (calibrated in {time.perf_counter() - t0:.1f} s)")
@@ -453,9 +479,11 @@ def _add_calibrate_slip_parsers(sub):
                        "fit; use it with ogfg og --calib.")
     p.add_argument("seq_dirs", nargs="+", metavar="RECORDING", help="Boreas sequence folder(s) or ROS bag(s) with GT")
     p.add_argument("--out", required=True, metavar="FILE", help="calibration file to write (.yaml or .json)")
-    p.add_argument("--method", choices=["auto", "velocity", "positions"], default="auto",
+    p.add_argument("--method", choices=["auto", "velocity", "positions", "gyro"], default="auto",
                    help="fit GT velocities or GT positions (default auto: positions when a recording's GT has no "
-                   "velocities, e.g. NavSatFix)")
+                   "velocities, e.g. NavSatFix); several wheels: velocity fits every wheel and the effective track, gyro "
+                   "(several wheels, no GT needed) the scale ratios and effective track from the wheels and the gyro, "
+                   "the absolute scale held at the recording's own / --init calibration")
     p.add_argument("--loss", choices=["linear", "soft_l1", "huber", "cauchy"], default="cauchy",
                    help="robust loss (default cauchy: ignores slip windows / GNSS outliers; linear = plain least squares)")
     p.add_argument("--f-scale", type=float, default=None, metavar="S",

@@ -1,14 +1,17 @@
 """Calibration of several wheels (issue 10, item 3; ogfg.calibration_wheels): per-wheel scale and pose
 and the effective track from GT velocities, scale ratios and track from the wheels and the gyro (no
-GT), on simulated car rear pairs, differential drives and skid-steers with single-wheel slip; bad
-input."""
+GT), on simulated car rear pairs, differential drives and skid-steers with single-wheel slip; the
+YAML round trip through the readers, the CLI, bad input."""
 import numpy as np
 import pytest
 
+from ogfg.calibration import save_result
 from ogfg.calibration_wheels import (calibrate_wheels, calibrate_wheels_gyro, geometric_track, lateral_offset)
+from ogfg.cli import main
 from ogfg.drive import Calibration, WheelCalibration
 from ogfg.errors import InputError
-from ogfg.sim import APPLANIX_GT_NOISE, WheelSetParams, simulate
+from ogfg.readers import open_drive
+from ogfg.sim import APPLANIX_GT_NOISE, WheelSetParams, simulate, write_boreas
 
 LAYOUTS = {"rear_axle": {}, "diff_drive": {"track_m": 0.55}, "skid_steer": {"track_m": 0.6, "wheelbase_m": 0.5}}
 
@@ -79,6 +82,40 @@ def test_single_wheel_slip_does_not_pull_the_fit(sim):
     robust, plain = calibrate_wheels_gyro([d], n_boot=10), calibrate_wheels_gyro([d], loss="linear", n_boot=10)
     assert abs(robust.track / track - 1) < 1e-3 < 0.05 < abs(plain.track / track - 1)
     assert any("left out" in w for w in robust.warnings)
+
+
+def test_yaml_round_trip_through_the_reader_and_the_cli(tmp_path, capsys):
+    sim = simulate("nominal", "campus", seed=2, duration_s=300,
+                   wheels=WheelSetParams("skid_steer", slip=("ice",), **LAYOUTS["skid_steer"]))
+    folder = write_boreas(sim, tmp_path / "robot")
+    f = tmp_path / "wheels.yaml"
+    assert main(["-q", "calibrate", str(folder), "--out", str(f), "--n-boot", "20"]) == 0
+    out = capsys.readouterr().out
+    for n in sim.drive.calib.wheels:
+        assert f"  {n} " in out
+    import re
+    assert float(re.search(r"effective track (\S+) m", out).group(1)) == pytest.approx(0.9, rel=1e-3)
+    assert "vs truth (simulator): effective track" in out
+    cal = Calibration.load(f)
+    assert sorted(cal.wheels) == sorted(sim.drive.calib.wheels)
+    d = open_drive(folder, calib=f)
+    assert d.calib.wheels == cal.wheels                         # the reader takes the per-wheel entries
+    assert d.calib.m_per_count == pytest.approx(cal.m_per_count, rel=1e-12)   # and OG's wheel follows from them
+    assert d.calib.T_gt_wheel == pytest.approx(cal.T_gt_wheel, abs=1e-12)
+    res = calibrate_wheels_gyro([d])                            # from the calibrated file: already consistent
+    assert res.track == pytest.approx(0.9, rel=1e-3)
+    g = tmp_path / "gyro.json"
+    assert main(["-q", "calibrate", str(folder), "--method", "gyro", "--out", str(g), "--n-boot", "20"]) == 0
+    assert "from the wheels and the gyro (no GT)" in capsys.readouterr().out
+    assert Calibration.load(g).wheels.keys() == cal.wheels.keys()
+
+
+def test_one_wheel_cli_output_unchanged_in_form(tmp_path, capsys):
+    folder = write_boreas(simulate("nominal", "suburbs", seed=5, duration_s=60), tmp_path / "car")
+    assert main(["-q", "calibrate", str(folder), "--out", str(tmp_path / "c.yaml"), "--n-boot", "20"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("calibration from 1 sequence(s)") and "effective track" not in out
+    assert "wheels" not in Calibration.load(tmp_path / "c.yaml").to_dict()
 
 
 def test_bad_input_errors():

@@ -161,6 +161,20 @@ def og_calibration(drive: Drive, wheels: dict) -> tuple[float, tuple | None]:
     return cal.m_per_count, cal.T_gt_wheel
 
 
+def wheels_following_og(drive: Drive, og: Calibration) -> dict:
+    """The wheels' calibration (name -> WheelCalibration) after a calibration ``og`` of OG's wheel alone
+    (e.g. the position method on a multi-wheel drive): every scale times ``og.m_per_count /
+    drive.calib.m_per_count`` (their ratios, so OG's mean-wheel counts, unchanged) and every known pose
+    moved rigidly with OG's wheel, ``T_new T_old^-1 T_i``; a file with only OG's wheel would give every
+    wheel the mean wheel's m_per_count when read back."""
+    from factors import se2
+    lam = og.m_per_count / drive.calib.m_per_count
+    move = se2.compose(np.asarray(og.T_gt_wheel, float), se2.inverse(np.asarray(drive.calib.T_gt_wheel, float)))
+    return {n: WheelCalibration(w.m_per_count * lam, None if w.T_gt_wheel is None else
+                                tuple(float(v) for v in se2.compose(move, np.asarray(w.T_gt_wheel, float))))
+            for n, w in drive.calib.wheels.items()}
+
+
 @dataclass
 class WheelsCalibrationResult:
     """Outcome of :func:`calibrate_wheels` / :func:`calibrate_wheels_gyro`.

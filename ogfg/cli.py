@@ -420,6 +420,9 @@ def cmd_calibrate(args):
         else:
             res = calibrate_positions(drives, initial=start, segment_s=args.segment, loss=args.loss,
                                       f_scale=args.f_scale, std_method=args.std, n_boot=args.n_boot or 200)
+    if drives[0].encoders:       # OG's wheel of several: the wheels' entries follow it (else read back wrong)
+        from .calibration_wheels import wheels_following_og
+        res.calibration.wheels = wheels_following_og(drives[0], res.calibration)
     path = save_result(res, args.out)
     print(res.summary(truth=simulated_truth(args.seq_dirs[0]) if boreas else None))
     for w in res.warnings:

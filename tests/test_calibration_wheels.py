@@ -135,3 +135,18 @@ def test_bad_input_errors():
         calibrate_wheels([car])
     with pytest.raises(InputError, match="no drives given"):
         calibrate_wheels_gyro([])
+
+
+def test_wheels_follow_a_calibration_of_ogs_wheel_alone():
+    """The position method calibrates OG's (mean) wheel only: the wheels' entries written with it must
+    make the readers' mean wheel that calibration again (a file without them would give every wheel
+    the mean wheel's m_per_count)."""
+    from ogfg.calibration_wheels import og_calibration, wheels_following_og
+    d = simulate("nominal", "suburbs", seed=5, duration_s=30, wheels=WheelSetParams("diff_drive")).drive
+    x, y, yaw = d.calib.T_gt_wheel
+    og = Calibration(d.calib.m_per_count * 1.01, (x + 0.1, y - 0.2, yaw + 0.01))
+    wheels = wheels_following_og(d, og)
+    for n, w in d.calib.wheels.items():
+        assert wheels[n].m_per_count == pytest.approx(1.01 * w.m_per_count, rel=1e-12)
+    m, pose = og_calibration(d, wheels)
+    assert m == pytest.approx(og.m_per_count, rel=1e-12) and pose == pytest.approx(og.T_gt_wheel, abs=1e-12)

@@ -235,12 +235,16 @@ class Calibration:
             mpc = float(d["m_per_count"])
         except (TypeError, ValueError):
             raise ValueError(f"{source}: m_per_count is not a number: {d['m_per_count']!r}") from None
-        if not 1e-9 < mpc < 1.0:
+        wheels = wheels_from_dict(d.get("wheels"), source)
+        # with several wheels the top level is OG's wheel, possibly their mean, counting m_0 / (256 N)
+        low = 1e-9 / (MEAN_SUBCOUNTS * len(wheels)) if wheels else 1e-9
+        if not low < mpc < 1.0:
             raise ValueError(f"{source}: m_per_count = {mpc} is not in metres per count "
-                             "(expected 1e-9 .. 1; Boreas is ~5.2e-4; ROS-bag wheel angle / speed "
-                             "counts are 1e-6 rad or m, so ~1e-7 .. 1e-6 there)")
+                             f"(expected {low:.3g} .. 1; Boreas is ~5.2e-4; ROS-bag wheel angle / speed "
+                             "counts are 1e-6 rad or m, so ~1e-7 .. 1e-6 there"
+                             + ("; the mean of several wheels 1/(256 N) of that" if wheels else "") + ")")
         return cls(mpc, pose("wheel"), pose("radar") if "radar" in d else None,
-                   dict(d.get("std", {})), str(d.get("notes", "")), wheels_from_dict(d.get("wheels"), source))
+                   dict(d.get("std", {})), str(d.get("notes", "")), wheels)
 
     def save(self, path) -> Path:
         path = Path(path)

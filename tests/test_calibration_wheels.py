@@ -150,3 +150,13 @@ def test_wheels_follow_a_calibration_of_ogs_wheel_alone():
         assert wheels[n].m_per_count == pytest.approx(1.01 * w.m_per_count, rel=1e-12)
     m, pose = og_calibration(d, wheels)
     assert m == pytest.approx(og.m_per_count, rel=1e-12) and pose == pytest.approx(og.T_gt_wheel, abs=1e-12)
+
+
+def test_calibration_file_of_joint_state_wheels_loads(tmp_path):
+    """JointState wheels count 1e-6 rad (~3.5e-7 m); their mean wheel (OG's, the top level) counts
+    1/(256 N) of that, below the one-wheel files' 1e-9 m bound: such a file loads, a one-wheel one not."""
+    w = {n: WheelCalibration(3.5e-7, (0.0, y, 0.0)) for n, y in (("left", 0.28), ("right", -0.28))}
+    c = Calibration(3.5e-7 / 512, (0.0, 0.0, 0.0), wheels=w)
+    assert Calibration.load(c.save(tmp_path / "c.yaml")).wheels == w
+    with pytest.raises(ValueError, match=r"m_per_count = 6\.8\d*e-10 is not in metres per count"):
+        Calibration.load(Calibration(3.5e-7 / 512, (0.0, 0.0, 0.0)).save(tmp_path / "one.yaml"))

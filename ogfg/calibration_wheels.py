@@ -320,7 +320,9 @@ def calibrate_wheels(drives: list[Drive], initial: Calibration | None = None, ge
            if k in kwargs}
     cf = contrast_fit(drives, names, s_gt, b_gt, "gt", **ckw)
     warnings += cf.warnings
-    rel_abs = np.sqrt(np.sum((s_gt * np.array([std[n]["m_per_count"] for n in names])) ** 2)) / s_gt.sum()
+    # the absolute scale's relative std: the wheels' GT scale errors are common (GT speed errors; their
+    # ratios are 100x better), so their std add up, not in quadrature
+    rel_abs = float(np.sum([std[n]["m_per_count"] for n in names]) / s_gt.sum())
     for i, n in enumerate(names):                    # a loop per wheel
         wheels[n] = WheelCalibration(float(cf.s[i]), _shift_across(wheels[n].T_gt_wheel, cf.b[i] - b_gt[i]))
         std[n]["b_value"] = float(cf.b[i])

@@ -149,3 +149,13 @@ def test_table_wheels_quick(tmp_path):
         assert num(rows[(vehicle, n, "no accel")]["flag F1"]) >= 0.8
         assert rows[(vehicle, "1", "no accel")]["redundancy"] == "none"
         assert num(rows[(vehicle, "1", "no accel")]["flag F1"]) == 0.0
+
+
+def test_calibration_wheels_quick(tmp_path):
+    run_script("calibration_wheels", "--quick", "--out", tmp_path)
+    rows = read_csv(tmp_path / "calibration_wheels.csv")
+    assert [r["layout"] for r in rows] == ["rear_axle", "diff_drive", "skid_steer"]
+    for r in rows:
+        assert num(r["GT: worst scale err [%]"]) <= 0.05 and num(r["GT: worst track err [%]"]) <= 1.0
+        assert num(r["no GT: worst ratio err [%]"]) <= 0.05 and num(r["no GT: worst track/scale err [%]"]) <= 1.0
+        assert num(r["no GT, plain LSQ: worst track err [%]"]) > 5.0      # the slip pulls plain least squares

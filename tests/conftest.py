@@ -25,7 +25,7 @@ def husky_bag():
 
 def perturbed(state, seed: int = 0, slip_sigma: float = 0.1):
     """A copy of a smoother State moved off its values (pose on the right, 1e-2; velocity 0.1 m/s;
-    gyro bias 1e-4 rad/s; accel bias 0.01 m/s^2; slip ``slip_sigma`` m/s): a point where every
+    gyro bias 1e-4 rad/s; accel bias 0.01 m/s^2; slips U and W ``slip_sigma`` m/s): a point where every
     factor's residual and Jacobian are non-trivial."""
     import numpy as np
 
@@ -37,4 +37,5 @@ def perturbed(state, seed: int = 0, slip_sigma: float = 0.1):
     s.B += rng.normal(0, 1e-4, s.B.shape)
     s.A += rng.normal(0, 0.01, s.A.shape)
     s.U += rng.normal(0, slip_sigma, s.U.shape)
+    s.W += rng.normal(0, slip_sigma, s.W.shape)
     return s

@@ -1,5 +1,6 @@
-"""Several wheels in the smoother: the rolling-distance math (factors/wheels.py), the contrast factors
-(one robust 1-D factor per wheel), OG as the special case, slip found from the wheels alone."""
+"""Several wheels in the smoother: the rolling-distance math (factors/wheels.py), the contrast factor
+with per-wheel slip states (robust prior per wheel), OG as the special case, slip found from the
+wheels alone."""
 import numpy as np
 import pytest
 from conftest import perturbed
@@ -49,29 +50,72 @@ def test_rolling_distance_is_the_arc_and_its_jacobians_are_exact():
             assert np.abs(num - J[:, :, c]).max() < 1e-7, (which, c)
 
 
-def test_contrast_factors_jacobians_match_finite_differences(ice_drive):
+def _check_jacobians(group, s, blocks):
+    """Every Jacobian of ``group`` at ``s`` against central differences (poses: right perturbation)."""
+    sub = group.subset(np.arange(0, len(group), 2)[:30])
+    _, H = sub.evaluate(s, True)
+    assert set(H) == blocks, (group.name, set(H))
+    for (block, off), J in H.items():
+        for c in range(J.shape[2]):
+            def moved(h):
+                t = s.copy()
+                rows = sub.kf + off
+                if block == "X":
+                    dd = np.zeros((len(rows), 3))
+                    dd[:, c] = h
+                    t.X[rows] = se2.compose(t.X[rows], se2.exp(dd))
+                elif block == "B":
+                    t.B[rows] += h
+                else:
+                    getattr(t, block)[rows, c] += h
+                return sub.evaluate(t, False)
+            num = (moved(1e-6) - moved(-1e-6)) / 2e-6
+            assert np.abs(num - J[:, :, c]).max() < 1e-5 * max(1.0, np.abs(J[:, :, c]).max()), (group.name, block, off, c)
+
+
+def test_multiwheel_factors_jacobians_match_finite_differences(ice_drive):
     drive, og = ice_drive
     model = build_model(drive, og.steps, SmootherOptions(robust="cauchy"))
-    groups = [g for g in model.problem.groups if g.name.startswith("wheels:")]
-    assert [g.name for g in groups] == ["wheels:left", "wheels:right"]
+    assert model.problem.layout.dims["W"] == 2 and "W" in model.problem.layout.offset
+    by = {g.name: g for g in model.problem.groups}
+    assert [n for n in by if n.startswith("wheels:")] == ["wheels:left", "wheels:right"]
     s = perturbed(model.init)
-    for g in groups:
-        sub = g.subset(np.arange(0, len(g), 2)[:30])
-        _, H = sub.evaluate(s, True)
-        assert set(H) == {("X", 0), ("X", 1)}
-        for (block, off), J in H.items():
-            for c in range(3):
-                def moved(h):
-                    t = s.copy()
-                    dd = np.zeros((len(sub.kf), 3))
-                    dd[:, c] = h
-                    t.X[sub.kf + off] = se2.compose(t.X[sub.kf + off], se2.exp(dd))
-                    return sub.evaluate(t, False)
-                num = (moved(1e-6) - moved(-1e-6)) / 2e-6
-                assert np.abs(num - J[:, :, c]).max() < 1e-5 * max(1.0, np.abs(J[:, :, c]).max()), (g.name, off, c)
+    _check_jacobians(by["wheel_contrast"], s, {("X", 0), ("X", 1), ("W", 0)})
+    _check_jacobians(by["wheels:left"], s, {("W", 0)})
+    _check_jacobians(by["wheel"], s, {("X", 0), ("X", 1), ("B", 0), ("U", 0), ("W", 0)})
     # the two contrasts of a pair are each other's negatives: one rank of information, not two
-    r = [g.evaluate(model.init, False)[:, 0] for g in groups]
-    assert np.allclose(r[0], -r[1], atol=1e-12)
+    r = by["wheel_contrast"].evaluate(s, False)
+    assert np.allclose(r[:, 0], -r[:, 1], atol=1e-12)
+    # without slip states each wheel's contrast is a robust 1-D factor of its own
+    m2 = build_model(drive, og.steps, SmootherOptions(robust="cauchy", slip_state=False))
+    by2 = {g.name: g for g in m2.problem.groups}
+    assert "W" not in m2.problem.layout.offset and by2["wheels:left"].robust is not None
+    _check_jacobians(by2["wheels:right"], perturbed(m2.init), {("X", 0), ("X", 1)})
+
+
+def test_a_wheels_slip_state_takes_its_slip_out_of_the_distance():
+    """One wheel of a pair counts 5 % too much for 2 s (spinning on ice): the contrast says which
+    pair is wrong, the accelerometer which wheel; the slipping wheel's slip state takes its excess,
+    the other wheel's stays at 0, and the smoothed path follows the good wheel -- the mean wheel no
+    longer keeps half of every slip."""
+    from ogfg.smoother.outputs import slip_table
+    r = simulate("nominal", "suburbs", 3, duration_s=200, wheels=WheelSetParams("diff_drive", slip=("ice",)))
+    drive, og = r.drive, run_og(r.drive)
+    res = smooth(drive, SmootherOptions(), og=og, covariances=False)
+    lab = interval_labels(res)
+    ws = res.wheel_slip()
+    assert set(ws) == {"left", "right"}
+    cols = slip_table(res)
+    assert {"slip_left_mps", "slip_right_mps"} <= set(cols)
+    fl = res.wheel_flags()
+    # where exactly one wheel is flagged, it carries the slip and the other one does not
+    only = {n: fl[n] & ~fl[o] for n, o in (("left", "right"), ("right", "left"))}
+    for n, o in (("left", "right"), ("right", "left")):
+        if only[n].any():
+            assert np.median(np.abs(ws[n][only[n]])) > 5 * np.median(np.abs(ws[o][only[n]]))
+    assert any(v.any() for v in only.values())
+    fs = flag_scores(res.slip_flags(), lab["flag"])
+    assert fs["f1"] >= 0.8, fs
 
 
 def test_og_stays_the_special_case_without_the_wheel_factors(ice_drive):
@@ -131,3 +175,32 @@ def test_cli_smooth_uses_the_wheels_and_can_leave_them_out(tmp_path):
         header = next(csv.reader(open(out / "slip.csv")))
         assert ("flag_left" in header) == expect
         assert ("2 wheels" in (out / "smoother_report.txt").read_text()) == expect
+
+
+def test_per_wheel_slip_states_are_gtsam_variables_and_isam2_agrees():
+    """The W(k) block as gtsam sees it: gtsam's LM on ``model.graph()`` (CustomFactors) equals
+    ``solve``; iSAM2 (Gaussian, to its end) equals the batch optimum."""
+    import gtsam
+
+    from ogfg.smoother import W, build, smooth_incremental, solve
+    r = simulate("nominal", "suburbs", 3, duration_s=25, wheels=WheelSetParams("diff_drive", slip=("ice",)))
+    drive, og = r.drive, run_og(r.drive)
+    opt = SmootherOptions(robust="none")
+    m = build(drive, opt, og=og)
+    assert "W" in m.problem.layout.offset
+    ours = solve(m)
+    lm_p = gtsam.LevenbergMarquardtParams()
+    lm_p.setRelativeErrorTol(1e-14)
+    lm_p.setAbsoluteErrorTol(1e-14)
+    lm_p.setMaxIterations(60)
+    lm = gtsam.LevenbergMarquardtOptimizer(m.graph(), m.values(), lm_p).optimize()
+    n = len(ours.state.X)
+    xy = np.array([[lm.atPose2(gtsam.symbol_shorthand.X(k)).x(), lm.atPose2(gtsam.symbol_shorthand.X(k)).y()]
+                   for k in range(n)])
+    assert np.abs(xy - ours.state.X[:, :2]).max() <= 1e-6
+    w_lm = np.array([lm.atVector(W(k)) for k in range(n)])
+    assert w_lm.shape == ours.state.W.shape and np.abs(w_lm - ours.state.W).max() <= 1e-6
+    inc = smooth_incremental(drive, opt, og=og, covariances=False)
+    best, _ = m.problem.solve(ours.state, max_iters=50, step_tol=1e-12, cost_tol=0.0)
+    assert np.linalg.norm(inc.state.X[:, :2] - best.X[:, :2], axis=1).max() <= 1e-6
+    assert np.abs(inc.state.W - best.W).max() <= 1e-6

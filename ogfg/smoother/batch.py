@@ -12,8 +12,8 @@ from ..drive import Drive
 from .bigstack import BIG_STACK_VARIABLES, run_with_big_stack
 from ..og import BiasParams, OGResult, run_og
 from ..trajectory import Trajectory
-from .model import Model, SmootherOptions, build_model
-from .problem import BLOCK_DIMS, SolveInfo, State
+from .model import Model, SmootherOptions, contrast_wheels, build_model, slip_velocity
+from .problem import SolveInfo, State
 
 
 @dataclass
@@ -48,8 +48,26 @@ class SmootherResult:
         L = self.model.problem.layout
         if self.covariances is None or block not in L.offset:
             return None
-        o, d = L.offset[block], BLOCK_DIMS[block]
+        o, d = L.offset[block], L.dims[block]
         return np.sqrt(np.stack([self.covariances[:, o + i, o + i] for i in range(d)], axis=1))
+
+    def slip_velocity(self) -> np.ndarray:
+        """(K, 2) estimated slip velocity of OG's wheel per interval, wheel frame (forward, lateral)
+        [m/s]: the slip state U (zeros without one), its forward part the wheels' mean slip when each
+        wheel has its own (:meth:`wheel_slip`)."""
+        K = len(self.model.pre)
+        L = self.model.problem.layout
+        if "U" not in L.offset:
+            return np.zeros((K, 2))
+        return slip_velocity(self.state, "W" in L.offset)[:K]
+
+    def wheel_slip(self) -> dict:
+        """{wheel name: (K,) its forward slip velocity [m/s]} with per-wheel slip states, else {}."""
+        if "W" not in self.model.problem.layout.offset:
+            return {}
+        K = len(self.model.pre)
+        names = [w.name for w in contrast_wheels(self.model.drive)]
+        return {n: self.state.W[:K, i] for i, n in enumerate(names)}
 
     def slip_weights(self) -> np.ndarray:
         """(K,) weight of each interval's slip prior (or of its wheel factor without a slip state)."""
@@ -87,10 +105,8 @@ class SmootherResult:
     def slip_kinds(self) -> np.ndarray:
         """(K,) int8 index into :data:`ogfg.drive.SLIP_KINDS` per interval (0 where not flagged): see
         :func:`classify_slip`."""
-        K = len(self.model.pre)
-        U = self.state.U[:K] if "U" in self.model.problem.layout.offset else np.zeros((K, 2))
         rolling, ground = wheel_speeds(self)
-        return classify_slip(self.slip_flags(), rolling, ground, U)
+        return classify_slip(self.slip_flags(), rolling, ground, self.slip_velocity())
 
     def standstill_rejected(self) -> np.ndarray:
         """(K,) True where the interval's zero-velocity or zero-rate factor (a detected standstill) lies
@@ -180,8 +196,9 @@ def dense_trajectory(model: Model, state: State) -> Trajectory:
     lat = np.zeros_like(d)
     dt = st.dt[s0:s1]
     if "U" in model.problem.layout.offset:
-        d -= state.U[owner, 0] * dt
-        lat = state.U[owner, 1] * dt
+        u = slip_velocity(state, "W" in model.problem.layout.offset)
+        d -= u[owner, 0] * dt
+        lat = u[owner, 1] * dt
     xi = np.column_stack([d, lat, st.dtheta_raw[s0:s1] - b_step * dt])
     G = se2.accumulate_exp(xi)                              # global product (one chain)
     T_gw = model.T_gw

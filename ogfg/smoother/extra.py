@@ -18,7 +18,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from .keys import KEY, block_of_key, subset
-from .problem import BLOCK_DIMS, Layout, State
+from .problem import Layout, State
 
 
 class ExtraFactors:
@@ -102,7 +102,7 @@ class ExtraFactors:
             blocks, c = {}, 0
             for key in jf.keys():
                 bk = block_of_key(key, L)
-                d = BLOCK_DIMS[bk[0]] if bk is not None else self.user_dims[key]
+                d = L.dims[bk[0]] if bk is not None else self.user_dims[key]
                 cols = A[:, c:c + d]
                 c += d
                 if bk is None:

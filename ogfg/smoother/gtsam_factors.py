@@ -36,8 +36,7 @@ def _error_function(group: FactorGroup, i: int, pattern, const: State):
     one = group.subset([i])
     k0 = int(one.kf[0])
     rows = np.array([k0, min(k0 + 1, len(const) - 1)])
-    base = State(const.X[rows].copy(), const.V[rows].copy(), const.B[rows].copy(), const.A[rows].copy(),
-                 const.U[rows].copy())
+    base = const.rows(rows)
     kf0 = np.zeros(1, np.int64)
 
     def f(this, values, H):

@@ -28,7 +28,7 @@ keyframes per ``ISAM2.update``:
   Gauss-Newton in disguise), and iSAM2's own incremental elimination does the rest. The fixed point is
   the batch optimum (``tests/test_isam.py``: <= 1e-6 m).
 
-Variables: one gtsam vector per keyframe, ``x(k) = [x, y, theta, V, B, A, U]`` (the free blocks in
+Variables: one gtsam vector per keyframe, ``x(k) = [x, y, theta, V, B, A, U, W]`` (the free blocks in
 layout order, theta continuous): every factor has <= 2 keys and is *exactly* linear in its
 variables, so factors linearised at different points (refreshed or not) combine consistently
 whatever iSAM2's own linearisation point, and iSAM2's relinearisation is never needed (it is off).
@@ -57,9 +57,9 @@ from .bigstack import BIG_STACK_VARIABLES, run_with_big_stack
 from ..og import BiasParams, OGResult, run_og
 from .batch import SmootherResult, observability_report, result_outputs
 from .model import Model, SmootherOptions, build_model
-from .problem import BLOCK_DIMS, FactorGroup, SolveInfo, State
+from .problem import FactorGroup, SolveInfo, State
 
-CHARS = {"X": "x", "V": "v", "B": "b", "A": "a", "U": "u", "S": "s"}
+CHARS = {"X": "x", "V": "v", "B": "b", "A": "a", "U": "u", "W": "w", "S": "s"}
 _INDEX_BITS = 56                      # gtsam.Symbol: 8-bit character, 56-bit index
 _INDEX_MASK = (1 << _INDEX_BITS) - 1
 _AUX = ord("z") << _INDEX_BITS        # auxiliary keys of the >3-key construction; never enter iSAM2
@@ -76,11 +76,12 @@ def key(char: str, k: int) -> int:
 class KeyMap:
     """One gtsam vector per keyframe k, key ``Symbol('x', k)``: [x, y, theta] (theta continuous, additive
     increments; Jacobians converted from the right perturbation, xi = [R(theta)^T dp, dtheta]) and the
-    free vector blocks in layout order (V, B, A, U)."""
+    free vector blocks in layout order (V, B, A, U, W)."""
 
     def __init__(self, layout):
         vec = [b for b in layout.blocks if b != "X"]
-        offs = np.cumsum([0, 3] + [BLOCK_DIMS[b] for b in vec]).tolist()
+        self.dims = layout.dims
+        offs = np.cumsum([0, 3] + [layout.dims[b] for b in vec]).tolist()
         self.blocks, self.offs, self.dim = ["X"] + vec, offs[:-1], offs[-1]
         self.where = {b: o for b, o in zip(self.blocks, self.offs)}
         self.base = ord("x") << _INDEX_BITS
@@ -88,11 +89,11 @@ class KeyMap:
 
     def get(self, state: State, kf) -> np.ndarray:
         """(n, dim) values at keyframes ``kf``."""
-        return np.concatenate([getattr(state, b)[kf].reshape(len(kf), BLOCK_DIMS[b]) for b in self.blocks], axis=1)
+        return np.concatenate([getattr(state, b)[kf].reshape(len(kf), self.dims[b]) for b in self.blocks], axis=1)
 
     def set(self, state: State, kf, vals: np.ndarray):
         for b, o in zip(self.blocks, self.offs):
-            getattr(state, b)[kf] = vals[:, o] if b == "B" else vals[:, o:o + BLOCK_DIMS[b]]
+            getattr(state, b)[kf] = vals[:, o] if b == "B" else vals[:, o:o + self.dims[b]]
 
     def values(self, state: State, kfs: np.ndarray) -> gtsam.Values:
         v = gtsam.Values()
@@ -336,6 +337,8 @@ def _predict(model: Model, s: State, i0: int, i1: int):
         s.A[i0 + 1:i1 + 1] = s.A[i0]
     if "U" in L.offset:
         s.U[i0 + 1:i1 + 1] = 0.0
+    if "W" in L.offset:
+        s.W[i0 + 1:i1 + 1] = 0.0
     phi = pre.J_b[idx] * (s.B[idx] - pre.b_ref[idx])[:, None]
     C = se2.compose(pre.dT[idx], se2.exp(phi))
     T_gw = np.broadcast_to(model.T_gw, C.shape)

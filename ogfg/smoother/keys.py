@@ -11,6 +11,9 @@ V(k)    Vector (2)    body velocity of the state frame, expressed in it [m/s]
 B(k)    Vector (1)    gyro bias [rad/s] (a 1-element vector, not a double)
 A(k)    Vector (2)    accelerometer bias in the state frame [m/s^2]
 U(k)    Vector (2)    wheel slip velocity over the interval k..k+1, wheel frame (forward, lateral) [m/s]
+W(k)    Vector (N)    several wheels: each wheel's forward slip velocity over k..k+1, in the order of
+                      ``Drive.wheels`` [m/s] (OG's mean wheel then slips by their mean; U's forward
+                      component is unused)
 ======  ============  =================================================================================
 
 Only the blocks the drive's model uses exist (``Layout.blocks``: no V/A without an accelerometer or
@@ -21,12 +24,12 @@ from __future__ import annotations
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import A, B, U, V, X
+from gtsam.symbol_shorthand import A, B, U, V, W, X
 
-from .problem import BLOCK_DIMS, Layout, State
+from .problem import Layout, State
 
-KEY = {"X": X, "V": V, "B": B, "A": A, "U": U}
-BLOCK_OF_CHAR = {"x": "X", "v": "V", "b": "B", "a": "A", "u": "U"}
+KEY = {"X": X, "V": V, "B": B, "A": A, "U": U, "W": W}
+BLOCK_OF_CHAR = {"x": "X", "v": "V", "b": "B", "a": "A", "u": "U", "w": "W"}
 #: keys of the stacked per-keyframe variable of the internal linear system (never in a user's Values)
 _STACK_CHAR = "#"
 
@@ -75,7 +78,7 @@ def state_from_values(values: gtsam.Values, layout: Layout, base: State) -> Stat
         if b == "X":
             s.X = np.array([[p.x(), p.y(), p.theta()] for p in (values.atPose2(X(k)) for k in range(n))])
         else:
-            a = np.array([values.atVector(KEY[b](k)) for k in range(n)], float).reshape(n, BLOCK_DIMS[b])
+            a = np.array([values.atVector(KEY[b](k)) for k in range(n)], float).reshape(n, layout.dims[b])
             setattr(s, b, a[:, 0] if b == "B" else a)
     own = {KEY[b](k) for b in layout.blocks for k in range(n)}
     rest = [k for k in values.keys() if k not in own]

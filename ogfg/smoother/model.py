@@ -20,9 +20,12 @@ Factors (``SmootherOptions`` switches them):
 * GNSS position fixes (optional), robust;
 * several wheels (``Drive.wheels`` with known poses; ``SmootherOptions.wheels``): each wheel's rolling
   distance minus the wheels' mean against the same contrast predicted from (X_i, X_j) and the wheel
-  poses (:mod:`factors.wheels`), one robust 1-D factor per wheel and interval -- the yaw from the
-  wheel difference competes with the gyro, the distances with each other. OG's wheel (their mean)
-  stays in the wheel+gyro factor, so no rotation is counted twice.
+  poses (:mod:`factors.wheels`) -- the yaw from the wheel difference competes with the gyro, the
+  distances with each other. OG's wheel (their mean) stays in the wheel+gyro factor, so no rotation
+  is counted twice. Each wheel has its own forward slip state W_i (robust zero prior per wheel, group
+  ``wheels:<name>``: the wheel's slip flag); the contrasts see W_i - mean(W), OG's mean wheel
+  mean(W) (which replaces U's forward component), so a flagged wheel drops out of the distance and
+  the others carry it. Without slip states the contrasts are robust themselves.
 Without redundancy (no accelerometer/motion prior/GNSS) the graph is a tree with zero residual:
 the observability report says so and no slip state is created.
 """
@@ -150,12 +153,12 @@ def redundancy_sources(opt: SmootherOptions, drive: Drive) -> list[str]:
         out.append("GNSS")
     if opt.gnss_velocity is not None and (opt.accel or opt.motion_prior):
         out.append("GNSS velocity")
-    if opt.wheels and _contrast_wheels(drive):
+    if opt.wheels and contrast_wheels(drive):
         out.append(f"{len(drive.wheels)} wheels")
     return out
 
 
-def _contrast_wheels(drive: Drive) -> tuple:
+def contrast_wheels(drive: Drive) -> tuple:
     """The individual wheels the contrast factors use: two or more, every pose known."""
     w = drive.wheels
     return w if len(w) >= 2 and all(x.T_gt_wheel is not None for x in w) else ()
@@ -229,6 +232,7 @@ class _Ctx:
     use_V: bool
     use_U: bool
     redundant: bool
+    use_W: bool = False            # per-wheel slip states (several wheels with slip states)
 
     @property
     def K(self) -> int:
@@ -272,12 +276,13 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
 
     use_V = bool(opt.accel or opt.motion_prior)
     use_U = bool(opt.slip_state and red)
+    n_w = len(contrast_wheels(drive)) if (opt.wheels and use_U) else 0
     free = ["X"] + (["V"] if use_V else []) + ([] if opt.fix_bias else ["B"]) + \
-        (["A"] if opt.accel else []) + (["U"] if use_U else [])
-    layout = Layout(K + 1, free)
+        (["A"] if opt.accel else []) + (["U"] if use_U else []) + (["W"] if n_w else [])
+    layout = Layout(K + 1, free, {"W": n_w})
 
     # start values: OG (the preintegrated chain) in the GT frame
-    init = State.zeros(K + 1)
+    init = State.zeros(K + 1, n_w)
     init.X = se2.compose(pre.chain(), T_wg)              # wheel frame chain, odom world = first wheel pose
     init.B = np.concatenate([pre.b_ref, pre.b_ref[-1:]])
     if use_V:
@@ -285,7 +290,8 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
         vw = np.gradient(init.X[:, :2], tk, axis=0) if K > 1 else np.zeros((K + 1, 2))
         init.V = se2.rotate(-init.X[:, 2], vw)
 
-    c = _Ctx(drive, steps, opt, kf, stamps, pre, init, _still_intervals(steps.still, kf), use_V, use_U, bool(red))
+    c = _Ctx(drive, steps, opt, kf, stamps, pre, init, _still_intervals(steps.still, kf), use_V, use_U, bool(red),
+             n_w > 0)
     groups = _wheel_groups(c) + _multiwheel_groups(c) + _bias_groups(c)
     acc = None
     if use_V:
@@ -299,16 +305,18 @@ def _wheel_groups(c: _Ctx) -> list[FactorGroup]:
     """Preintegrated wheel + gyro motion (X_i, X_j, B_i, U_i); robust itself only without a slip state."""
     opt, pre = c.opt, c.pre
     wheel_robust = opt.robust if (not c.use_U and c.redundant and opt.robust != "none") else None
-    return [_group("wheel", 3, c.idx, partial(_wheel_fn, T_gw=c.T_gw, use_U=c.use_U), _sqrt_info(pre.cov),
+    return [_group("wheel", 3, c.idx, partial(_wheel_fn, T_gw=c.T_gw, use_U=c.use_U, use_W=c.use_W), _sqrt_info(pre.cov),
                    wheel_robust, opt, dT=pre.dT, J_b=pre.J_b, J_slip=pre.J_slip, b_ref=pre.b_ref)]
 
 
 def _multiwheel_groups(c: _Ctx) -> list[FactorGroup]:
-    """Every individual wheel's contrast (its distance minus the wheels' mean) per interval, one robust
-    1-D group per wheel (``wheels:<name>``: its weight is that wheel's slip flag). Noise: the wheel
-    distance density ``sigma_dist`` over the mean distance plus the quantisation of both ends, the
-    same for every wheel (which makes the N contrast rows exact, :func:`factors.wheels.contrasts`)."""
-    wheels = _contrast_wheels(c.drive) if c.opt.wheels else ()
+    """Every individual wheel's contrast (its distance minus the wheels' mean) per interval. With
+    per-wheel slip states: one Gaussian N-dim contrast factor (X_i, X_j, W_i) per interval plus a
+    robust zero prior on each wheel's slip (``wheels:<name>``: its weight is that wheel's slip flag);
+    without: one robust 1-D contrast group per wheel (``wheels:<name>``). Noise: the wheel distance
+    density ``sigma_dist`` over the mean distance plus the quantisation of both ends, the same for
+    every wheel (which makes the N contrast rows exact, :func:`factors.wheels.contrasts`)."""
+    wheels = contrast_wheels(c.drive) if c.opt.wheels else ()
     if not wheels:
         return []
     t0 = int(c.stamps[0])
@@ -319,19 +327,47 @@ def _multiwheel_groups(c: _Ctx) -> list[FactorGroup]:
     sig = np.sqrt(c.opt.sigma_dist ** 2 * np.abs(d).mean(axis=1) + 2.0 * quant ** 2)
     G = np.array([w.T_gt_wheel for w in wheels], float)
     meas = W.contrasts(d)
-    return [_group(f"wheels:{w.name}", 1, c.idx, partial(_contrast_fn, G=G, wheel=i), (1.0 / sig)[:, None, None],
-                   c.robust, c.opt, contrast=meas[:, i:i + 1]) for i, w in enumerate(wheels)]
+    if not c.use_W:
+        return [_group(f"wheels:{w.name}", 1, c.idx, partial(_contrast_fn, G=G, wheel=i), (1.0 / sig)[:, None, None],
+                       c.robust, c.opt, contrast=meas[:, i:i + 1]) for i, w in enumerate(wheels)]
+    n, opt = len(wheels), c.opt
+    out = [_group("wheel_contrast", n, c.idx, partial(_contrast_fn, G=G, wheel=None),
+                  np.eye(n)[None] / sig[:, None, None], None, opt, contrast=meas, duration=c.pre.duration)]
+    out += [_group(f"wheels:{w.name}", 1, c.idx, partial(_wheel_slip_prior_fn, wheel=i),
+                   np.full((c.K, 1, 1), 1.0 / opt.sigma_slip), c.robust, opt) for i, w in enumerate(wheels)]
+    out.append(_group("wheels_last", n, [c.K], partial(_prior_fn, block="W"), _diag_sqrt_info(1, [opt.sigma_slip] * n),
+                      None, opt, target=np.zeros((1, n))))
+    return out
 
 
 def _contrast_fn(s: State, kf, D, jac, G, wheel):
+    """Predicted minus measured contrast of one wheel (``wheel`` index), or of all wheels (None, with
+    their slip states: a wheel slipping by W_i counts W_i T more than it rolls)."""
     out = W.rolling_distances(s.X[kf], s.X[kf + 1], G, jac)
     d = out[0] if jac else out
-    r = (d[:, wheel] - d.mean(axis=1))[:, None] - D["contrast"]
+    sel = slice(None) if wheel is None else slice(wheel, wheel + 1)
+    r = (d - d.mean(axis=1, keepdims=True))[:, sel] - D["contrast"]
+    if wheel is None:
+        w = s.W[kf]
+        r = r + (w - w.mean(axis=1, keepdims=True)) * D["duration"][:, None]
     if not jac:
         return r
     J0, J1 = out[1], out[2]
-    return r, {("X", 0): (J0[:, wheel] - J0.mean(axis=1))[:, None, :],
-               ("X", 1): (J1[:, wheel] - J1.mean(axis=1))[:, None, :]}
+    H = {("X", 0): (J0 - J0.mean(axis=1, keepdims=True))[:, sel],
+         ("X", 1): (J1 - J1.mean(axis=1, keepdims=True))[:, sel]}
+    if wheel is None:
+        n = G.shape[0]
+        H[("W", 0)] = (np.eye(n) - 1.0 / n)[None] * D["duration"][:, None, None]
+    return r, H
+
+
+def _wheel_slip_prior_fn(s: State, kf, D, jac, wheel):
+    r = s.W[kf, wheel:wheel + 1]
+    if not jac:
+        return r
+    H = np.zeros((len(kf), 1, s.W.shape[1]))
+    H[:, 0, wheel] = 1.0
+    return r, {("W", 0): H}
 
 
 def _bias_groups(c: _Ctx) -> list[FactorGroup]:
@@ -433,18 +469,34 @@ def _gauge_groups(c: _Ctx) -> list[FactorGroup]:
 # ----------------------------------------------------------------------------- factor functions
 # Each takes (state, kf (N,), data dict of (N, ...) arrays, jacobians) -> r or (r, {(block, off): H}).
 
-def _wheel_fn(s: State, kf, D, jac, T_gw, use_U):
+def _wheel_fn(s: State, kf, D, jac, T_gw, use_U, use_W=False):
+    """OG's (mean) wheel + gyro; its slip velocity is U, or (mean(W), U_lat) with per-wheel slips."""
     phi = D["J_b"] * (s.B[kf] - D["b_ref"])[:, None]
     if use_U:
-        phi = phi + np.einsum("kij,kj->ki", D["J_slip"], s.U[kf])
+        u = slip_velocity(s, use_W)[kf]
+        phi = phi + np.einsum("kij,kj->ki", D["J_slip"], u)
     out = wheel_gyro.residuals(s.X[kf], s.X[kf + 1], phi, D["dT"], T_gw, jacobians=jac)
     if not jac:
         return out
     e, Hi, Hj, Hphi = out
     H = {("X", 0): Hi, ("X", 1): Hj, ("B", 0): Hphi @ D["J_b"][:, :, None]}
     if use_U:
-        H[("U", 0)] = Hphi @ D["J_slip"]
+        Hu = Hphi @ D["J_slip"]
+        if use_W:
+            n = s.W.shape[1]
+            H[("W", 0)] = np.repeat(Hu[:, :, :1] / n, n, axis=2)
+            Hu = Hu.copy()
+            Hu[:, :, 0] = 0.0
+        H[("U", 0)] = Hu
     return e, H
+
+
+def slip_velocity(s: State, use_W: bool) -> np.ndarray:
+    """(K+1, 2) slip velocity of OG's wheel (forward, lateral) [m/s]: U, with the forward component
+    the wheels' mean slip when there are per-wheel slip states."""
+    if not use_W:
+        return s.U
+    return np.column_stack([s.W.mean(axis=1), s.U[:, 1]])
 
 
 def _accel_fn(s: State, kf, D, jac, with_bias):

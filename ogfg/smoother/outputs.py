@@ -59,7 +59,7 @@ def interval_labels(result: SmootherResult) -> dict | None:
 def slip_table(result: SmootherResult) -> dict:
     K = len(result.model.pre)
     st = result.model.stamps[:-1]
-    U = result.state.U[:K] if "U" in result.model.problem.layout.offset else np.zeros((K, 2))
+    U = result.slip_velocity()
     w = result.slip_weights()
     rolling, ground = wheel_speeds(result)
     cols = {"stamp_ns": st, "t_s": (st - st[0]) * 1e-9, "weight": w, "flag": result.slip_flags().astype(int),
@@ -67,8 +67,10 @@ def slip_table(result: SmootherResult) -> dict:
             "slip_long_mps": U[:, 0], "slip_lat_mps": U[:, 1], "wheel_speed_mps": rolling,
             "ground_speed_mps": ground, "standstill": result.model.still.astype(int),
             "standstill_rejected": result.standstill_rejected().astype(int)}
-    for name, f in result.wheel_flags().items():        # several wheels: each one's contrast flag
+    for name, f in result.wheel_flags().items():        # several wheels: each one's slip flag
         cols[f"flag_{name}"] = f.astype(int)
+    for name, v in result.wheel_slip().items():          # ... and its slip velocity (per-wheel states)
+        cols[f"slip_{name}_mps"] = v
     lab = interval_labels(result)
     if lab is not None:
         cols.update({"true_flag": lab["flag"].astype(int), "true_slip_long_mps": lab["slip_long"],

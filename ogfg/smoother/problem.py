@@ -18,6 +18,8 @@ V      2     body velocity of the state frame, in that frame [m/s]
 B      1     gyro bias [rad/s]
 A      2     accelerometer bias [m/s^2]
 U      2     wheel slip velocity over the interval starting here [m/s]: (forward, lateral)
+W      N     each individual wheel's forward slip velocity over the interval [m/s] (several
+             wheels only; N = the number of wheels, ``Layout(dims={"W": N})``)
 =====  ====  ===========================================================================
 
 Robust losses act on the whitened residual norm ``e`` of each factor instance, with gtsam's own
@@ -35,8 +37,8 @@ from scipy.linalg import LinAlgError, lapack
 
 from factors import se2
 
-BLOCK_DIMS = {"X": 3, "V": 2, "B": 1, "A": 2, "U": 2}
-BLOCK_ORDER = ("X", "V", "B", "A", "U")
+BLOCK_DIMS = {"X": 3, "V": 2, "B": 1, "A": 2, "U": 2, "W": 0}     # W: per layout (the number of wheels)
+BLOCK_ORDER = ("X", "V", "B", "A", "U", "W")
 
 
 @dataclass
@@ -47,15 +49,26 @@ class State:
     B: np.ndarray
     A: np.ndarray
     U: np.ndarray
+    W: np.ndarray = None          # (n, N) per-wheel slip velocities (N = 0 without several wheels)
     extra: object = None          # gtsam.Values of a user's own variables (extra factors), or None
 
+    def __post_init__(self):
+        if self.W is None:
+            self.W = np.zeros((len(self.X), 0))
+
     @classmethod
-    def zeros(cls, n):
-        return cls(np.zeros((n, 3)), np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2)), np.zeros((n, 2)))
+    def zeros(cls, n, n_wheels: int = 0):
+        return cls(np.zeros((n, 3)), np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2)), np.zeros((n, 2)),
+                   np.zeros((n, n_wheels)))
+
+    def rows(self, idx) -> "State":
+        """The keyframes ``idx`` as a State of their own (no user variables)."""
+        return State(self.X[idx].copy(), self.V[idx].copy(), self.B[idx].copy(), self.A[idx].copy(),
+                     self.U[idx].copy(), self.W[idx].copy())
 
     def copy(self) -> "State":
         import gtsam
-        return State(self.X.copy(), self.V.copy(), self.B.copy(), self.A.copy(), self.U.copy(),
+        return State(self.X.copy(), self.V.copy(), self.B.copy(), self.A.copy(), self.U.copy(), self.W.copy(),
                      None if self.extra is None else gtsam.Values(self.extra))
 
     def __len__(self):
@@ -65,25 +78,28 @@ class State:
 class Layout:
     """Column indices of the free blocks, keyframe-major."""
 
-    def __init__(self, n_kf: int, free: list[str]):
+    def __init__(self, n_kf: int, free: list[str], dims: dict | None = None):
+        self.dims = {**BLOCK_DIMS, **(dims or {})}
         self.blocks = [b for b in BLOCK_ORDER if b in free]
         self.offset, o = {}, 0
         for b in self.blocks:
+            if self.dims[b] <= 0:
+                raise ValueError(f"block {b} needs a dimension (Layout(dims={{{b!r}: n}}))")
             self.offset[b] = o
-            o += BLOCK_DIMS[b]
+            o += self.dims[b]
         self.nb = o
         self.n_kf = n_kf
         self.n = n_kf * o
 
     def cols(self, block: str, kf: np.ndarray) -> np.ndarray:
-        d = BLOCK_DIMS[block]
+        d = self.dims[block]
         return (np.asarray(kf)[:, None] * self.nb + self.offset[block] + np.arange(d)[None, :])
 
     def retract(self, state: State, delta: np.ndarray) -> State:
         D = delta.reshape(self.n_kf, self.nb)
         s = state.copy()
         for b in self.blocks:
-            o, d = self.offset[b], BLOCK_DIMS[b]
+            o, d = self.offset[b], self.dims[b]
             if b == "X":
                 s.X = se2.compose(s.X, se2.exp(D[:, o:o + 3]))
             elif b == "B":
@@ -317,7 +333,7 @@ class Problem:
                 for blk, off in keys:
                     c = off * nb + L.offset[blk]
                     h = Hw[(blk, off)] if n == len(grp) else Hw[(blk, off)][inner]
-                    P[run if distinct else idx, rows, c:c + BLOCK_DIMS[blk]] += h
+                    P[run if distinct else idx, rows, c:c + L.dims[blk]] += h
                 bb[idx, rows] = -rw[inner]
                 row += grp.dim
                 sel = np.flatnonzero(last)
@@ -328,7 +344,7 @@ class Problem:
                 tgt = np.zeros((len(sel), grp.dim, 2 * nb))
                 end = last[sel]                         # on keyframe K: the right half (offset 0)
                 for blk, off in keys:
-                    c, d = off * nb + L.offset[blk], BLOCK_DIMS[blk]
+                    c, d = off * nb + L.offset[blk], L.dims[blk]
                     h = Hw[(blk, off)][sel]
                     tgt[~end, :, c:c + d] += h[~end]
                     tgt[end, :, nb + L.offset[blk]:nb + L.offset[blk] + d] += h[end]
@@ -402,7 +418,7 @@ class Problem:
         if cache is not None and cache[0] == keys:
             return cache[1]
         L = self.layout
-        offs = np.concatenate([off * L.nb + L.offset[b] + np.arange(BLOCK_DIMS[b]) for b, off in keys])
+        offs = np.concatenate([off * L.nb + L.offset[b] + np.arange(L.dims[b]) for b, off in keys])
         I, J = np.meshgrid(np.arange(len(offs)), np.arange(len(offs)), indexing="ij")
         up = offs[I] <= offs[J]
         I, J = I[up], J[up]

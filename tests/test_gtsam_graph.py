@@ -114,6 +114,14 @@ def test_loop_closure_and_user_gnss_factor_equal_gtsam_lm(short_drive):
     got = gtsam.Pose2(*res.state.X[i]).between(gtsam.Pose2(*res.state.X[j]))
     assert np.abs(gtsam.Pose2.Logmap(rel.between(got))).max() < 0.05
     assert res.values().exists(L(0)) and "extra" in res.weights
+    # the separator fast path (chain interior by banded Cholesky, gtsam on the 3 touched keyframes +
+    # L(0)) is the general path's answer (gtsam eliminates every keyframe)
+    assert res.problem.separator() is not None
+    gen = solve(m, extra, ev, general=True)
+    assert gen.problem.separator() is None
+    assert np.abs(gen.state.X[:, :2] - res.state.X[:, :2]).max() <= 1e-9
+    assert np.abs(gen.state.extra.atVector(L(0)) - res.state.extra.atVector(L(0))).max() <= 1e-9
+    assert np.abs(gen.state.B - res.state.B).max() <= 1e-12
 
 
 @pytest.fixture(scope="module")

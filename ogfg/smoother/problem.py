@@ -39,6 +39,7 @@ from factors import se2
 
 BLOCK_DIMS = {"X": 3, "V": 2, "B": 1, "A": 2, "U": 2, "W": 0}     # W: per layout (the number of wheels)
 BLOCK_ORDER = ("X", "V", "B", "A", "U", "W")
+SEPARATOR_MAX_COLS = 200       # extra factors on at most this many stacked columns: Problem.separator_step
 
 
 @dataclass
@@ -252,16 +253,19 @@ def multi_key_factor(keys: list, blocks: list, b):
 class Problem:
     """ogfg's factor groups on a keyframe chain, plus optional :class:`~ogfg.smoother.extra.ExtraFactors`
     (any gtsam factors of a user). Gauss-Newton steps: the banded LAPACK solve when the graph is a pure
-    chain (:meth:`normal_equations`), else GTSAM's sparse elimination of the whole linear system
-    (:meth:`general_step`, :meth:`_eliminate`: chain, COLAMD or METIS ordering, multifrontal Cholesky or
-    QR); ``general=True`` forces the latter (tested equal to the banded one)."""
+    chain (:meth:`normal_equations`); with user factors on a few keyframes the chain's interior
+    eliminated by banded Cholesky and GTSAM on the rest (:meth:`separator_step`); else GTSAM's sparse
+    elimination of the whole linear system (:meth:`general_step`, :meth:`_eliminate`: chain, COLAMD or
+    METIS ordering, multifrontal Cholesky or QR). ``general=True`` forces the last (tested equal to
+    both others)."""
 
     def __init__(self, layout: Layout, groups: list[FactorGroup], extra=None, general: bool = False,
                  ordering: str = "chain"):
         self.layout = layout
         self.groups = [g for g in groups if len(g)]
         self.extra = extra if extra is not None and len(extra) else None
-        self.general = bool(general) or self.extra is not None
+        self.forced_general = bool(general)
+        self.general = self.forced_general or self.extra is not None
         if ordering not in ("chain", "colamd", "metis"):
             raise ValueError(f"ordering must be 'chain', 'colamd' or 'metis', got {ordering!r}")
         self.ordering = ordering
@@ -480,10 +484,92 @@ class Problem:
                 g[gcells] += gl[:, gsel]
         return ab, g
 
+    def separator(self) -> np.ndarray | None:
+        """Keyframes the extra factors touch, when few enough for :meth:`separator_step` (their stacked
+        columns <= ``SEPARATOR_MAX_COLS``), else None (then :meth:`general_step`)."""
+        if self.extra is None or self.forced_general:
+            return None
+        kfs = np.unique([k for _, k in self.extra.own]).astype(np.int64)
+        return kfs if len(kfs) * self.layout.nb <= SEPARATOR_MAX_COLS else None
+
+    def separator_step(self, state: State, robust: bool, kfs: np.ndarray):
+        """One Gauss-Newton step of the chain + the extra factors, with the chain's interior eliminated
+        first: the keyframes ``kfs`` the extra factors touch form the separator S; the other keyframes
+        I are a banded system (LAPACK dpbtrf on the band with S's rows and columns replaced by the
+        identity, which decouples them exactly). Their elimination leaves the Schur complement
+        H_S = M_SS - M_SI M_II^-1 M_IS on S, which enters a GaussianFactorGraph as one JacobianFactor
+        (its Cholesky factor) on a separator variable holding S's columns, beside the extra factors
+        (gtsam's linearisation, mapped onto it) and the user's variables; gtsam eliminates that graph
+        (COLAMD), and the interior follows by back-substitution z_I = M_II^-1 (-g_I - M_IS z_S). The
+        same step as :meth:`general_step` (tested to 1e-9 m), in ~|S| nb banded solves instead of a
+        gtsam variable per keyframe. Returns (delta vector, {user key: step})."""
+        import gtsam
+        from scipy.linalg import cholesky
+        L = self.layout
+        nb, n = L.nb, L.n
+        ab, g = self.normal_equations(state, robust)
+        u = ab.shape[0] - 1
+        cS = (kfs[:, None] * nb + np.arange(nb)[None, :]).reshape(-1)
+        m = len(cS)
+        # right-hand sides (Fortran order for LAPACK): -g_I and M_IS (the band columns of S, S rows zeroed)
+        rhs = np.zeros((n, m + 1), order="F")
+        rhs[:, 0] = -g
+        for j, c in enumerate(cS):
+            rows = np.arange(max(0, c - u), min(n, c + u + 1))
+            up = rows <= c                                   # upper storage: ab[u + r - c, c] for r <= c
+            rhs[rows[up], j + 1] = ab[u + rows[up] - c, c]
+            low = rows[~up]                                  # r > c: entry (c, r) in column r
+            rhs[low, j + 1] = ab[u + c - low, low]
+        MSS = rhs[cS, 1:].copy()
+        rhs[cS] = 0.0
+        MIS = rhs[:, 1:]
+        # the band with S decoupled: zero S's rows and columns, unit diagonal
+        a = np.asfortranarray(ab)
+        if a is ab:
+            a = a.copy(order="F")
+        a[:, cS] = 0.0
+        for d in range(1, u + 1):                            # entries (c, c + d) of row c live in column c + d
+            cols = cS + d
+            a[u - d, cols[cols < n]] = 0.0
+        a[u, cS] = 1.0
+        for jitter in (0.0, 1e-10, 1e-7):
+            f = a.copy(order="F") if jitter else a
+            if jitter:
+                f[-1] += jitter * max(float(ab[-1].max()), 1.0)
+            c_, info = lapack.dpbtrf(f, lower=0, overwrite_ab=0 if jitter == 0.0 else 1)
+            if info == 0:
+                break
+        else:
+            raise LinAlgError(f"smoother: information matrix not positive definite (dpbtrf info {info})")
+        sol, info = lapack.dpbtrs(c_, rhs, lower=0, overwrite_b=0)
+        z0, Z = sol[:, 0], sol[:, 1:]
+        HS = MSS - MIS.T @ Z
+        rS = -g[cS] - MIS.T @ z0
+        HS = 0.5 * (HS + HS.T)
+        try:
+            R = cholesky(HS, lower=False)
+        except LinAlgError:                                  # S not determined by the chain alone
+            return self.general_step(state, robust)
+        sep = gtsam.Symbol("\x7e", 0).key()
+        where = {int(k): i for i, k in enumerate(kfs.tolist())}
+        gfg = gtsam.GaussianFactorGraph()
+        gfg.add(sep, R, np.linalg.solve(R.T, rS), gtsam.noiseModel.Unit.Create(m))
+        for ks, blocks, b in self.extra.linear_factors(state, lambda k: (sep, where[int(k)] * nb, m)):
+            _add_jacobian(gfg, ks, blocks, b)
+        vv = gfg.optimize(gtsam.Ordering.ColamdGaussianFactorGraph(gfg))
+        zS = np.asarray(vv.at(sep))
+        delta = z0 - Z @ zS
+        delta[cS] = zS
+        user = {k: vv.at(k) for k in self.extra.user_dims}
+        return delta, user
+
     def step(self, state: State, robust: bool = True):
-        """Gauss–Newton step: banded Cholesky (LAPACK dpbsv) on a pure chain, else :meth:`general_step`
-        (then (vector, {user key: step}))."""
+        """Gauss–Newton step: banded Cholesky (LAPACK dpbsv) on a pure chain; with extra factors on a
+        few keyframes :meth:`separator_step`, else :meth:`general_step` (then (vector, {user key: step}))."""
         if self.general:
+            kfs = self.separator()
+            if kfs is not None:
+                return self.separator_step(state, robust, kfs)
             return self.general_step(state, robust)
         ab, g = self.normal_equations(state, robust)
         for jitter in (0.0, 1e-10, 1e-7):

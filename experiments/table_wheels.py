@@ -17,8 +17,9 @@ effective track (a wheel rolls as if it sat chi times farther from the centre li
 of the rolling speeds finds; ``ogfg.calibration`` with several wheels does it from data).
 
 Estimators: OG on the set's wheel (their mean), and the default smoother (``smooth(drive,
-SmootherOptions(accel=...))``: ``accel`` = the drive's accelerometer, ``no accel`` = two wheels and the
-gyro only, no motion prior). Flags: ``result.slip_flags()`` against the simulator's labels per keyframe
+SmootherOptions(accel=...))``: ``accel`` = the drive's accelerometer, ``no accel`` = the wheels and the
+gyro only, no motion prior; ``motion prior`` = no accelerometer, the default motion prior, what
+``ogfg smooth`` does on a robot without a usable accelerometer). Flags: ``result.slip_flags()`` against the simulator's labels per keyframe
 interval (any wheel slipping), pooled over the seeds; episodes: single-wheel slip episodes with a flag.
 
     python experiments/table_wheels.py [--quick] [--seeds N] [--duration S] [--out DIR]
@@ -41,6 +42,7 @@ sys.path.insert(0, str(HERE))
 from _tables import md_table, write_csv  # noqa: E402
 
 OUT = HERE / "results"
+IMU_VARIANTS = ("accel", "motion prior", "no accel")
 VEHICLES = {          # name -> (layout, single-wheel slip, wheel sets {label: names or None = all})
     "car": ("rear_axle", ("ice", "inner_spin"), {"1": ("rear_left",), "2": ("rear_left", "rear_right")}),
     "diff_drive": ("diff_drive", ("ice",), {"1": ("left",), "2": ("left", "right")}),
@@ -99,10 +101,11 @@ def run_one(vehicle, seed, duration):
         d = with_wheels(full, names)
         og = run_og(d)
         t_og = evaluate(d, og.trajectory)[3]["t_err_percent"]
-        for acc in ("accel", "no accel"):
+        for acc in IMU_VARIANTS:
             t = time.perf_counter()
             sm = smooth(d, SmootherOptions(accel=None if acc == "accel" else False,
-                                           motion_prior=None if acc == "accel" else False), og=og, covariances=False)
+                                           motion_prior=False if acc == "no accel" else None), og=og,
+                        covariances=False)
             lab = interval_labels(sm)
             fs = flag_scores(sm.slip_flags(), lab["flag"])
             flags = sm.slip_flags()

@@ -378,11 +378,12 @@ def cmd_calibrate(args):
             init = Calibration.load(args.init)
         except (OSError, ValueError) as e:
             raise InputError("--init: " + " ".join(str(e).split())) from None   # one line
-    kinds = {seq: drive_kind(seq) for seq in args.seq_dirs}
+    kinds = {seq: drive_kind(seq, getattr(args, "columns", None)) for seq in args.seq_dirs}
     boreas = [k == "boreas" for k in kinds.values()]
     if any(boreas) and not all(boreas):
-        raise InputError("calibrate: Boreas folders and ROS bags cannot share one calibration (they count the wheel "
-                         "in different units): " + ", ".join(f"{s} ({k})" for s, k in kinds.items()))
+        raise InputError("calibrate: Boreas folders and other recordings (bags, CSV logs) cannot share one "
+                         "calibration (they count the wheel in different units): "
+                         + ", ".join(f"{s} ({k})" for s, k in kinds.items()))
     boreas = all(boreas)
     # Boreas folders start from the Boreas defaults (never the folder's own file: for simulated
     # folders that is the truth); bags from what the reader makes of the bag options
@@ -480,7 +481,8 @@ def _add_calibrate_slip_parsers(sub):
                        "Starts from the Boreas defaults for Boreas folders, from the bag options for bags (or "
                        "--init). Writes the calibration with honest standard deviations (block bootstrap) and the "
                        "fit; use it with ogfg og --calib.")
-    p.add_argument("seq_dirs", nargs="+", metavar="RECORDING", help="Boreas sequence folder(s) or ROS bag(s) with GT")
+    p.add_argument("seq_dirs", nargs="+", metavar="RECORDING",
+                   help="Boreas sequence folder(s), ROS bag(s) or CSV logs (--columns) with GT")
     p.add_argument("--out", required=True, metavar="FILE", help="calibration file to write (.yaml or .json)")
     p.add_argument("--method", choices=["auto", "velocity", "positions", "gyro"], default="auto",
                    help="fit GT velocities or GT positions (default auto: positions when a recording's GT has no "

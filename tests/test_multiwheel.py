@@ -353,3 +353,35 @@ def test_real_husky_bag_joint_states_become_wheels(husky_bag):
         pytest.skip("the shared Husky bag has no JointState topic (wheel odometry twist only)")
     d = open_drive(husky_bag, wheel_topic=joints[0], wheel_mode="angle", wheel_radius=0.165, imu_up="y")
     assert len(d.encoders) >= 2
+
+
+def test_cli_smooth_and_calibrate_take_joint_state_bags_and_csv_logs(car, tmp_path):
+    """Done-when of issue 10: ``ogfg smooth`` and ``ogfg calibrate`` on several wheels from a JointState
+    bag and from CSV logs + column map: the wheels reach the smoother (a slip flag per wheel) and the
+    calibration (one entry per wheel, scales near the truth; the CSV's GT has positions only: OG's
+    wheel from positions, the wheels following it)."""
+    import csv
+
+    import yaml
+
+    from ogfg.cli import main
+    p, _ = write_bag(car, tmp_path / "car.bag", wheel="joint_state", joint_position="ticks")
+    logs = _csv_logs(tmp_path / "logs", car)
+    truth = car.drive.calib.wheels
+    for name, src, extra in (("bag", p, ["--config", str(p.with_suffix(".yaml"))]),
+                             ("csv", logs / "wheels.csv", ["--columns", str(logs / "ogfg_columns.yaml")])):
+        out = tmp_path / f"smooth_{name}"
+        assert main(["-q", "smooth", str(src), *extra, "--out", str(out), "--no-plots"]) == 0, name
+        header = set(next(csv.reader(open(out / "slip.csv"))))
+        assert {"flag_rear_left", "flag_rear_right"} <= header, name
+        # a slip state per wheel where the accelerometer says which one slips (the bag has one, the CSV not)
+        assert ("slip_rear_left_mps" in header) == (name == "bag"), (name, header)
+        cal = tmp_path / f"calib_{name}.yaml"
+        assert main(["-q", "calibrate", str(src), *extra, "--out", str(cal), "--n-boot", "10"]) == 0, name
+        got = yaml.safe_load(cal.read_text())["wheels"]
+        names = {w["name"] if isinstance(w, dict) and "name" in w else w for w in got} if isinstance(got, list) \
+            else set(got)
+        assert names == {"rear_left", "rear_right"}, (name, got)
+        entries = got if isinstance(got, dict) else {w["name"]: w for w in got}
+        for wn in names:
+            assert abs(entries[wn]["m_per_count"] / truth[wn].m_per_count - 1) < 2e-3, (name, wn, entries[wn])

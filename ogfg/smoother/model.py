@@ -25,7 +25,9 @@ Factors (``SmootherOptions`` switches them):
   is counted twice. Each wheel has its own forward slip state W_i (robust zero prior per wheel, group
   ``wheels:<name>``: the wheel's slip flag); the contrasts see W_i - mean(W), OG's mean wheel
   mean(W) (which replaces U's forward component), so a flagged wheel drops out of the distance and
-  the others carry it. Without slip states the contrasts are robust themselves.
+  the others carry it -- where which wheel slips is observable (three or more wheels, or an
+  accelerometer / GNSS); else (a pair without a distance reference, or no slip states) the contrasts
+  are robust themselves and flag the pair.
 Without redundancy (no accelerometer/motion prior/GNSS) the graph is a tree with zero residual:
 the observability report says so and no slip state is created.
 """
@@ -158,6 +160,17 @@ def redundancy_sources(opt: SmootherOptions, drive: Drive) -> list[str]:
     return out
 
 
+def _wheel_slip_states(opt: SmootherOptions, drive: Drive, use_U: bool) -> int:
+    """Number of per-wheel slip states: one per wheel when *which* wheel slips is observable -- three
+    or more wheels (the others outvote one), or a distance reference beside the wheels (accelerometer,
+    GNSS); else 0 and the contrasts are robust themselves (two wheels and a gyro only say *that* the
+    pair disagrees: a slip state per wheel then puts the whole slip on one of them, at random, and
+    was measured worse than OG's mean wheel: 0.28 % vs 0.18 % with the motion prior)."""
+    n = len(contrast_wheels(drive)) if (opt.wheels and use_U) else 0
+    reference = bool(opt.accel) or opt.gnss is not None or opt.gnss_velocity is not None
+    return n if n >= 3 or (n >= 2 and reference) else 0
+
+
 def contrast_wheels(drive: Drive) -> tuple:
     """The individual wheels the contrast factors use: two or more, every pose known."""
     w = drive.wheels
@@ -276,7 +289,7 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
 
     use_V = bool(opt.accel or opt.motion_prior)
     use_U = bool(opt.slip_state and red)
-    n_w = len(contrast_wheels(drive)) if (opt.wheels and use_U) else 0
+    n_w = _wheel_slip_states(opt, drive, use_U)
     free = ["X"] + (["V"] if use_V else []) + ([] if opt.fix_bias else ["B"]) + \
         (["A"] if opt.accel else []) + (["U"] if use_U else []) + (["W"] if n_w else [])
     layout = Layout(K + 1, free, {"W": n_w})

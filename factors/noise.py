@@ -72,6 +72,44 @@ def mestimator(name: str, k: float | None = None):
     return _CLASSES[n].Create(float(k))
 
 
+def _cauchy_k(m) -> float:
+    w = m.weight(1.0)
+    return 1.0 / np.sqrt(1.0 / w - 1.0)
+
+
+def _huber_k(m) -> float:
+    return m.weight(1e9) * 1e9            # w = k / |r| beyond k
+
+
+#: vectorised weight formulas of the kernels the smoother uses by default, their constant read back
+#: from the gtsam object itself (gtsam stays the definition: tests/test_factors.py compares on a grid)
+_VECTOR = {        # gtsam class -> (its k, weight w(e, k), loss rho(e, k))
+    "Cauchy": (_cauchy_k, lambda e, k: 1.0 / (1.0 + (e / k) ** 2),
+               lambda e, k: 0.5 * k * k * np.log1p((e / k) ** 2)),
+    "Huber": (_huber_k, lambda e, k: np.where(np.abs(e) <= k, 1.0, k / np.maximum(np.abs(e), 1e-300)),
+              lambda e, k: np.where(np.abs(e) <= k, 0.5 * e * e, k * np.abs(e) - 0.5 * k * k)),
+}
+
+
+def kernel_weights(m, e) -> np.ndarray:
+    """gtsam mEstimator ``m``'s weights at the whitened norms ``e`` (array): vectorised for Cauchy and
+    Huber, gtsam's own scalar ``weight`` for the others."""
+    e = np.asarray(e, float)
+    f = _VECTOR.get(type(m).__name__)
+    if f is not None:
+        return f[1](e, f[0](m))
+    return np.fromiter((m.weight(float(x)) for x in e.ravel()), float, e.size).reshape(e.shape)
+
+
+def kernel_losses(m, e) -> np.ndarray:
+    """gtsam mEstimator ``m``'s losses rho(e) (``m.loss``), vectorised like :func:`kernel_weights`."""
+    e = np.asarray(e, float)
+    f = _VECTOR.get(type(m).__name__)
+    if f is not None:
+        return f[2](e, f[0](m))
+    return np.fromiter((m.loss(float(x)) for x in e.ravel()), float, e.size).reshape(e.shape)
+
+
 def robust(noise, name: str, k: float | None = None):
     """Wrap a gtsam noise model in ``Robust.Create(mEstimator(name, k), noise)`` (l2/none: unchanged)."""
     m = mestimator(name, k)

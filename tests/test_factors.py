@@ -39,6 +39,15 @@ def test_robust_default_constants_give_95_percent_efficiency(name):
     assert abs(eff - 0.95) < 2e-3, eff
 
 
+@pytest.mark.parametrize("name, k", [("cauchy", 2.3849), ("cauchy", 3.03), ("huber", 1.345), ("huber", 2.58),
+                                     ("tukey", 4.6851)])
+def test_vectorised_kernel_weights_are_gtsams(name, k):
+    m = noise.mestimator(name, k)
+    e = np.concatenate([[0.0], np.geomspace(1e-6, 1e4, 400)])
+    assert np.allclose(noise.kernel_weights(m, e), [m.weight(x) for x in e], rtol=1e-12, atol=1e-15)
+    assert np.allclose(noise.kernel_losses(m, e), [m.loss(x) for x in e], rtol=1e-12, atol=1e-15)
+
+
 def test_robust_wrapper_and_weights():
     base = gtsam.noiseModel.Isotropic.Sigma(3, 0.1)
     assert noise.robust(base, "l2") is base and noise.robust(base, "none") is base

@@ -26,7 +26,12 @@ keyframes per ``ISAM2.update``:
   (its headings turned, or its sqrt robust weight changed, by more than ``final_theta_tol``
   since its linearisation: a stale Jacobian moves the fixed point even when the value still fits) -- only the stale ones are relinearised (no batch
   Gauss-Newton in disguise), and iSAM2's own incremental elimination does the rest. The fixed point is
-  the batch optimum (``tests/test_isam.py``: <= 1e-6 m).
+  the batch optimum (``tests/test_isam.py``: <= 1e-6 m). Two things make the passes converge
+  faster than plain IRLS (which moves by a constant ~0.3 of its previous move per pass): robust
+  factors are linearised with their exact robust curvature where it is positive (:func:`_robustify`,
+  Triggs et al.), and once two successive passes shrink by the same ratio the next pass starts from
+  the Aitken extrapolation of the sequence (:func:`_extrapolated`); both leave the fixed point (zero
+  robust gradient) unchanged. 1000 s drift drive, Cauchy: 20 passes / 11 s -> 13 passes / 5 s.
 
 Variables: one gtsam vector per keyframe, ``x(k) = [x, y, theta, V, B, A, U, W]`` (the free blocks in
 layout order, theta continuous): every factor has <= 2 keys and is *exactly* linear in its
@@ -179,46 +184,75 @@ class _Group:
                 h = np.stack([hx, hy, h[:, :, 2]], axis=2)
             J[:, :, c:c + h.shape[2]] += h
         if sub.robust is not None:
-            sw = np.sqrt(sub.robust_weights(np.linalg.norm(rw, axis=1)))
-            J *= sw[:, None, None]
-            rw = rw * sw[:, None]
+            sw, alpha, scale = _robustify(sub, rw)
+            rhat = rw / np.maximum(np.linalg.norm(rw, axis=1), 1e-300)[:, None]
+            J = sw[:, None, None] * (J - alpha[:, None, None] * rhat[:, :, None] * np.einsum("ni,nij->nj", rhat, J)[:, None, :])
+            rw = rw * scale[:, None]
             if self.refreshable:
                 self.sw[sel] = sw
         return J, -rw
 
-    def reweighted(self, sel, state: State) -> np.ndarray:
-        """(n,) change of the sqrt robust weight (<= 1) since linearisation: the slope of a robust
-        factor (sqrt(w) J) goes stale with it even where its weighted residual saturates. Absolute,
-        not relative: an outlier's tiny weight creeps for many IRLS passes without moving anything
-        (a wheel on ice: 50 passes of 1e-8 relative changes, positions still within 3e-7 m)."""
-        if len(sel) == 0 or self.g.robust is None:
-            return np.zeros(len(sel))
-        sub = self.g.subset(sel)
-        rw = np.einsum("nij,nj->ni", sub.sqrt_info, sub.evaluate(state, False))
-        sw = np.sqrt(sub.robust_weights(np.linalg.norm(rw, axis=1)))
-        return np.abs(sw - self.sw[sel])
+    def staleness(self, sel, state: State, slopes: bool):
+        """(model error, slope change) of the instances ``sel`` at ``state``, each (n,).
 
-    def turned(self, sel, state: State) -> np.ndarray:
-        """(n,) largest |theta - theta_lin| of the instances' keyframes [rad]: in this chart a factor's
-        Jacobian depends on the headings (rotations; the heading column also on the keyframes'
-        relative position, which moves far less), so this says how stale its slope is."""
-        if len(sel) == 0 or "X" not in self.keymap.where:
-            return np.zeros(len(sel))
-        D, o = self.keymap.dim, self.keymap.where["X"] + 2
-        cols = [i * D + o for i in range(len(self.offsets))]
-        return np.abs(self.point(sel, state)[:, cols] - self.lin[sel][:, cols]).max(axis=1)
-
-    def model_error(self, sel, state: State) -> np.ndarray:
-        """|r_w(state) - (J (x - x_lin) - b)| [sigma]: how far the stored linear models mispredict
-        the robust-weighted whitened residual r_w at ``state`` (a changed robust weight counts)."""
+        Model error: |r_w(state) - (J (x - x_lin) - b)| [sigma], how far the stored linear models
+        mispredict the robustified whitened residual at ``state`` (a changed robust weight counts).
+        Slope change (``slopes``, else zeros): the larger of the headings' turn |theta - theta_lin|
+        [rad] (in this chart a factor's Jacobian depends on the headings: rotations; the heading
+        column also on the keyframes' relative position, which moves far less) and the change of the sqrt robust weight (<= 1) since linearisation -- the slope of a robust
+        factor (sqrt(w) J) goes stale with it even where its weighted residual saturates; absolute, not
+        relative: an outlier's tiny weight creeps for many IRLS passes without moving anything (a
+        wheel on ice: 50 passes of 1e-8 relative changes, positions still within 3e-7 m)."""
         if len(sel) == 0:
-            return np.zeros(0)
-        pred = np.einsum("nij,nj->ni", self.J[sel], self.point(sel, state) - self.lin[sel]) - self.b[sel]
+            return np.zeros(0), np.zeros(0)
+        pt = self.point(sel, state)
+        pred = np.einsum("nij,nj->ni", self.J[sel], pt - self.lin[sel]) - self.b[sel]
         sub = self.g.subset(sel)
         rw = np.einsum("nij,nj->ni", sub.sqrt_info, sub.evaluate(state, False))
+        slope = np.zeros(len(sel))
         if sub.robust is not None:
-            rw = rw * np.sqrt(sub.robust_weights(np.linalg.norm(rw, axis=1)))[:, None]
-        return np.linalg.norm(rw - pred, axis=1)
+            sw, _, scale = _robustify(sub, rw)
+            rw = rw * scale[:, None]
+            if slopes:
+                slope = np.abs(sw - self.sw[sel])
+        if slopes and "X" in self.keymap.where:
+            D, o = self.keymap.dim, self.keymap.where["X"] + 2
+            cols = [i * D + o for i in range(len(self.offsets))]
+            slope = np.maximum(slope, np.abs(pt[:, cols] - self.lin[sel][:, cols]).max(axis=1))
+        return np.linalg.norm(rw - pred, axis=1), slope
+
+
+def _robustify(sub: FactorGroup, rw: np.ndarray):
+    """Robustified residual of a robust group (Triggs et al., Bundle adjustment -- a modern synthesis,
+    sec. 4.3): with w the kernel's weight at e = |r_w| and c = 1 + e w'(e) / w(e) the relative exact
+    curvature of the robust cost along r_w (Cauchy: 2w - 1), the rows sqrt(w) (I - alpha r^ r^T) J and
+    residual sqrt(w) / (1 - alpha) r_w with alpha = 1 - sqrt(c) have J^T r = the exact robust gradient
+    and J^T J = its exact Gauss-Newton Hessian; where c < 1/4 (beyond ~0.9 k for Cauchy) alpha = 0,
+    plain IRLS. The fixed point is the same as IRLS's (the gradient is exact either way); the passes
+    to it converge faster (inliers at 1-3 sigma no longer drag the weights along linearly).
+    Returns (sqrt(w), alpha, residual scale sqrt(w) / (1 - alpha)), each (n,)."""
+    e = np.linalg.norm(rw, axis=1)
+    w = sub.robust_weights(e)
+    h = 1e-4
+    dw = sub.robust_weights(e * (1 + h)) - sub.robust_weights(e * (1 - h))
+    c = 1.0 + dw / (2 * h * np.maximum(w, 1e-300))
+    alpha = np.where((c >= 0.25) & (e > 0), 1.0 - np.sqrt(np.clip(c, 0.25, 1.0)), 0.0)
+    sw = np.sqrt(w)
+    return sw, alpha, sw / (1.0 - alpha)
+
+
+def _unique(a) -> np.ndarray:
+    """Sorted unique integers (sort + dedupe: numpy 2.4's np.unique takes a hash path ~30x slower)."""
+    a = np.sort(np.asarray(a, np.int64).ravel())
+    return a[np.concatenate([[True], a[1:] != a[:-1]])] if len(a) else a
+
+
+def _run_starts(a_sorted) -> tuple[np.ndarray, np.ndarray]:
+    """(values, first index) of the runs of a sorted integer array."""
+    if not len(a_sorted):
+        return a_sorted, np.zeros(0, np.int64)
+    first = np.flatnonzero(np.concatenate([[True], a_sorted[1:] != a_sorted[:-1]]))
+    return a_sorted[first], first
 
 
 _UNIT = {}
@@ -238,7 +272,7 @@ def _pair_rows(gs, sel, J, b, keymap: KeyMap):
     JJ = np.zeros((n, m, 2 * D))
     shift = gs.g.kf[sel] - pair                      # 1 for an instance on its pair's second keyframe alone
     for i, off in enumerate(gs.offsets):
-        for sh in np.unique(shift):
+        for sh in _unique(shift):
             rows = shift == sh
             c = (off + sh) * D
             JJ[rows, :, c:c + D] = J[rows, :, i * D:(i + 1) * D]
@@ -254,13 +288,13 @@ def _stack_by_pair(parts, keymap: KeyMap):
     b = np.concatenate([bb.reshape(-1) for *_, bb in parts])
     order = np.argsort(P, kind="stable")
     P, J, b = P[order], J[order], b[order]
-    up, starts = np.unique(P, return_index=True)
+    up, starts = _run_starts(P)
     ends = np.append(starts[1:], len(P))
     base = keymap.base
     gfg = gtsam.GaussianFactorGraph()
     for k, a, e in zip(up.tolist(), starts.tolist(), ends.tolist()):
         gfg.add(base | k, J[a:e, :D], base | (k + 1), J[a:e, D:], b[a:e], _unit(e - a))
-    return gfg, up, np.unique(np.concatenate([up, up + 1]))
+    return gfg, up, _unique(np.concatenate([up, up + 1]))
 
 
 def _build(pairs, linear_items, groups, state: State, keymap: KeyMap, init: State):
@@ -273,10 +307,12 @@ def _build(pairs, linear_items, groups, state: State, keymap: KeyMap, init: Stat
     owners = np.zeros(0, np.int64)
     if len(pairs):
         parts = []
+        wanted = np.zeros(keymap.n_kf, bool)
+        wanted[pairs] = True
         for gs in groups:
             if not gs.refreshable:
                 continue
-            sel = np.flatnonzero(np.isin(gs.pair, pairs))
+            sel = np.flatnonzero(wanted[gs.pair])
             if len(sel) == 0:
                 continue
             J, b = gs.linearise(sel, state)
@@ -309,7 +345,7 @@ def _stacked_graph(entries, keymap: KeyMap):
     J, b, k = np.concatenate(rows_J), np.concatenate(rows_b), np.concatenate(rows_k)
     order = np.argsort(k, kind="stable")
     J, b, k = J[order], b[order], k[order]
-    uk, starts = np.unique(k, return_index=True)
+    uk, starts = _run_starts(k)
     ends = np.append(starts[1:], len(k))
     two = np.logical_or.reduceat(np.any(J[:, D:] != 0.0, axis=1), starts)
     base = keymap.base
@@ -319,7 +355,7 @@ def _stacked_graph(entries, keymap: KeyMap):
             gfg.add(base | kk, J[a:e, :D], base | (kk + 1), J[a:e, D:], b[a:e], _unit(e - a))
         else:
             gfg.add(base | kk, J[a:e, :D], b[a:e], _unit(e - a))
-    return gfg, np.unique(np.concatenate([uk, uk[two] + 1]))
+    return gfg, _unique(np.concatenate([uk, uk[two] + 1]))
 
 
 def _predict(model: Model, s: State, i0: int, i1: int):
@@ -365,6 +401,7 @@ class IncrementalInfo(SolveInfo):
     factors_refreshed: int = 0                                   # online pair relinearisations
     final_refreshed: list = field(default_factory=list)          # pairs relinearised per final pass
     final_change_m: list = field(default_factory=list)           # max position change per pass [m]
+    extrapolations: int = 0                                      # final passes started from an Aitken step
     online_state: State | None = None                            # estimate after the last online update
     robust: str = ""                                             # kernel used ('gnc' -> 'cauchy')
     fixed_lag_s: float | None = None
@@ -395,11 +432,29 @@ def _stale(groups, pair_fidx, est, lo: int, hi: int, tol: float, theta_tol: floa
         a, b = np.searchsorted(gs.pair, [lo, hi])
         cand = np.arange(a, b)
         cand = cand[pair_fidx[gs.pair[cand]] >= 0]
-        stale = gs.model_error(cand, est) > tol
-        if np.isfinite(theta_tol):
-            stale |= (gs.turned(cand, est) > theta_tol) | (gs.reweighted(cand, est) > theta_tol)
+        err, slope = gs.staleness(cand, est, np.isfinite(theta_tol))
+        stale = (err > tol) | (slope > theta_tol)
         out.append(gs.pair[cand[stale]])
-    return np.unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
+    return _unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
+
+
+def _extrapolated(keymap: KeyMap, old: State, new: State, ratios: list) -> State:
+    """Aitken extrapolation of the final passes: IRLS with a robust kernel converges linearly (each
+    pass moves the estimate by a constant fraction r ~ 0.3 of the previous move, along one
+    direction), so once two successive ratios agree the fixed point lies near
+    new + r / (1 - r) (new - old). Returns ``new`` itself unless that holds; the passes then go on
+    from the extrapolated point (its factors relinearised there) and end only where iSAM2's own
+    solution has nothing stale."""
+    if len(ratios) < 2:
+        return new
+    r0, r1 = ratios[-2], ratios[-1]
+    if not (0.05 < r1 < 0.8 and abs(r1 - r0) <= 0.25 * r1):
+        return new
+    out = new.copy()
+    n = np.arange(len(new))
+    a, b = keymap.get(old, n), keymap.get(new, n)
+    keymap.set(out, n, b + r1 / (1.0 - r1) * (b - a))
+    return out
 
 
 def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, refresh_window: int,
@@ -472,7 +527,7 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
         if check:
             last_check = n_in
             stale = _stale(groups, pair_fidx, est, max(0, n_in - refresh_window, n_gone), n_in, relin_tol)
-        info.factors_refreshed += run_update(np.union1d(new_pairs, stale), lin_items, np.arange(n_in, n_new))
+        info.factors_refreshed += run_update(_unique(np.concatenate([new_pairs, stale])), lin_items, np.arange(n_in, n_new))
         n_in = n_new
         times.append(time.perf_counter() - tu)
         bar.update(n_in)
@@ -488,8 +543,13 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
         est = keymap.from_values(smoother.calculateBestEstimate(), model.init)
         info.online_state = est.copy()
         info.converged = False
+        solved = est            # iSAM2's own estimate (est differs from it after an extrapolation)
+        ratios = []             # change of pass n / change of pass n-1, regular passes in a row
         for _ in range(final_passes):
             stale = _stale(groups, pair_fidx, est, 0, n_kf, final_tol, final_theta_tol)
+            if not len(stale) and est is not solved:     # nothing stale at an extrapolated point: check the
+                est = solved                             # solution of the linear system itself
+                stale = _stale(groups, pair_fidx, est, 0, n_kf, final_tol, final_theta_tol)
             info.final_refreshed.append(len(stale))
             if not len(stale):
                 info.converged = True
@@ -497,8 +557,16 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
             run_update(stale, [], np.zeros(0, np.int64))
             info.iterations += 1
             new = keymap.from_values(smoother.calculateBestEstimate(), model.init)
-            info.final_change_m.append(float(np.abs(new.X[:, :2] - est.X[:, :2]).max(initial=0.0)))
-            est = new
+            change = float(np.abs(new.X[:, :2] - est.X[:, :2]).max(initial=0.0))
+            regular = est is solved
+            if regular and info.final_change_m and info.final_change_m[-1] > 0:
+                ratios.append(change / info.final_change_m[-1])
+            else:
+                ratios = []
+            info.final_change_m.append(change)
+            solved = new
+            est = _extrapolated(keymap, est, new, ratios) if regular else new
+            info.extrapolations += est is not solved
     else:
         keymap.fetch(smoother, lagged, n_gone, n_kf)
         info.online_state = lagged.copy()

@@ -36,6 +36,7 @@ import numpy as np
 from scipy.linalg import LinAlgError, lapack
 
 from factors import se2
+from factors.noise import kernel_losses, kernel_weights
 
 BLOCK_DIMS = {"X": 3, "V": 2, "B": 1, "A": 2, "U": 2, "W": 0}     # W: per layout (the number of wheels)
 BLOCK_ORDER = ("X", "V", "B", "A", "U", "W")
@@ -135,7 +136,8 @@ class FactorGroup:
 
     def __post_init__(self):
         self.kf = np.asarray(self.kf, dtype=np.int64)
-        if len(np.unique(self.kf)) != len(self.kf):
+        k = self.kf
+        if len(k) > 1 and not np.all(k[1:] > k[:-1]) and np.any(np.diff(np.sort(k)) == 0):
             raise ValueError(f"factor group {self.name}: one instance per keyframe at most")
         if self.chi2 == 0.0:
             from scipy.stats import chi2
@@ -165,14 +167,14 @@ class FactorGroup:
     def robust_weights(self, e: np.ndarray, use_kernel: bool = True) -> np.ndarray:
         w = np.ones(len(e)) if self.weights is None else self.weights.copy()
         if use_kernel and self.robust is not None and not (self.gnc and self.weights is not None):
-            w *= np.fromiter((self.robust.weight(float(x)) for x in e), float, len(e))
+            w *= kernel_weights(self.robust, e)
         return w
 
     def cost(self, e: np.ndarray) -> float:
         if self.gnc and self.weights is not None:
             return float(0.5 * np.sum(self.weights * e * e))
         if self.robust is not None:
-            return float(np.sum(np.fromiter((self.robust.loss(float(x)) for x in e), float, len(e))))
+            return float(np.sum(kernel_losses(self.robust, e)))
         return float(0.5 * np.sum(e * e))
 
 

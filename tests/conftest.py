@@ -39,3 +39,34 @@ def perturbed(state, seed: int = 0, slip_sigma: float = 0.1):
     s.U += rng.normal(0, slip_sigma, s.U.shape)
     s.W += rng.normal(0, slip_sigma, s.W.shape)
     return s
+
+
+def check_group_jacobians(group, state, blocks=None, n: int = 30, rtol: float = 2e-5):
+    """Every Jacobian of a smoother factor group at ``state`` against central differences (poses:
+    right perturbation; every other instance, so that no two share a keyframe). ``blocks``: the
+    (block, offset) set the group must depend on. Returns the instances' residuals."""
+    import numpy as np
+
+    from factors import se2
+    sub = group.subset(np.arange(0, len(group), 2)[:n])
+    r0, H = sub.evaluate(state, True)
+    if blocks is not None:
+        assert set(H) == set(blocks), (group.name, set(H))
+    for (block, off), J in H.items():
+        for c in range(J.shape[2]):
+            def moved(h):
+                t = state.copy()
+                rows = sub.kf + off
+                if block == "X":
+                    d = np.zeros((len(rows), 3))
+                    d[:, c] = h
+                    t.X[rows] = se2.compose(t.X[rows], se2.exp(d))
+                elif block == "B":
+                    t.B[rows] += h
+                else:
+                    getattr(t, block)[rows, c] += h
+                return sub.evaluate(t, False)
+            num = (moved(1e-6) - moved(-1e-6)) / 2e-6
+            assert np.abs(num - J[:, :, c]).max() < rtol * max(1.0, np.abs(J[:, :, c]).max()), \
+                (group.name, block, off, c)
+    return r0

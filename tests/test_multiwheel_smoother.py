@@ -3,7 +3,7 @@ with per-wheel slip states (robust prior per wheel), OG as the special case, sli
 wheels alone."""
 import numpy as np
 import pytest
-from conftest import perturbed
+from conftest import check_group_jacobians, perturbed
 
 from factors import se2
 from factors.wheels import contrasts, rolling_distances
@@ -50,29 +50,6 @@ def test_rolling_distance_is_the_arc_and_its_jacobians_are_exact():
             assert np.abs(num - J[:, :, c]).max() < 1e-7, (which, c)
 
 
-def _check_jacobians(group, s, blocks):
-    """Every Jacobian of ``group`` at ``s`` against central differences (poses: right perturbation)."""
-    sub = group.subset(np.arange(0, len(group), 2)[:30])
-    _, H = sub.evaluate(s, True)
-    assert set(H) == blocks, (group.name, set(H))
-    for (block, off), J in H.items():
-        for c in range(J.shape[2]):
-            def moved(h):
-                t = s.copy()
-                rows = sub.kf + off
-                if block == "X":
-                    dd = np.zeros((len(rows), 3))
-                    dd[:, c] = h
-                    t.X[rows] = se2.compose(t.X[rows], se2.exp(dd))
-                elif block == "B":
-                    t.B[rows] += h
-                else:
-                    getattr(t, block)[rows, c] += h
-                return sub.evaluate(t, False)
-            num = (moved(1e-6) - moved(-1e-6)) / 2e-6
-            assert np.abs(num - J[:, :, c]).max() < 1e-5 * max(1.0, np.abs(J[:, :, c]).max()), (group.name, block, off, c)
-
-
 def test_multiwheel_factors_jacobians_match_finite_differences(ice_drive):
     drive, og = ice_drive
     model = build_model(drive, og.steps, SmootherOptions(robust="cauchy"))
@@ -80,9 +57,9 @@ def test_multiwheel_factors_jacobians_match_finite_differences(ice_drive):
     by = {g.name: g for g in model.problem.groups}
     assert [n for n in by if n.startswith("wheels:")] == ["wheels:left", "wheels:right"]
     s = perturbed(model.init)
-    _check_jacobians(by["wheel_contrast"], s, {("X", 0), ("X", 1), ("W", 0)})
-    _check_jacobians(by["wheels:left"], s, {("W", 0)})
-    _check_jacobians(by["wheel"], s, {("X", 0), ("X", 1), ("B", 0), ("U", 0), ("W", 0)})
+    check_group_jacobians(by["wheel_contrast"], s, {("X", 0), ("X", 1), ("W", 0)})
+    check_group_jacobians(by["wheels:left"], s, {("W", 0)})
+    check_group_jacobians(by["wheel"], s, {("X", 0), ("X", 1), ("B", 0), ("U", 0), ("W", 0)})
     # the two contrasts of a pair are each other's negatives: one rank of information, not two
     r = by["wheel_contrast"].evaluate(s, False)
     assert np.allclose(r[:, 0], -r[:, 1], atol=1e-12)
@@ -90,7 +67,7 @@ def test_multiwheel_factors_jacobians_match_finite_differences(ice_drive):
     m2 = build_model(drive, og.steps, SmootherOptions(robust="cauchy", slip_state=False))
     by2 = {g.name: g for g in m2.problem.groups}
     assert "W" not in m2.problem.layout.offset and by2["wheels:left"].robust is not None
-    _check_jacobians(by2["wheels:right"], perturbed(m2.init), {("X", 0), ("X", 1)})
+    check_group_jacobians(by2["wheels:right"], perturbed(m2.init), {("X", 0), ("X", 1)})
 
 
 def test_a_wheels_slip_state_takes_its_slip_out_of_the_distance():

@@ -11,7 +11,7 @@ from ogfg.smoother import SmootherOptions, build_model, smooth
 from ogfg.smoother.outputs import flag_scores, interval_labels
 from ogfg.smoother.problem import Layout
 
-from conftest import BOREAS_SEQ, perturbed
+from conftest import BOREAS_SEQ, check_group_jacobians, perturbed
 
 
 def _t_err(drive, traj):
@@ -45,26 +45,8 @@ def test_every_factor_jacobian_matches_finite_differences(drift_drive):
     s = perturbed(model.init, slip_sigma=0.1)
     names = set()
     for g in model.problem.groups:
-        sub = g.subset(np.arange(0, len(g), 2)[:20])     # every other instance: no shared keyframes
-        r0, H = sub.evaluate(s, True)
+        check_group_jacobians(g, s, n=20)
         names.add(g.name)
-        for (block, off), J in H.items():
-            for c in range(J.shape[2]):
-                def moved(h):
-                    t = s.copy()
-                    rows = sub.kf + off
-                    if block == "X":
-                        d = np.zeros((len(rows), 3))
-                        d[:, c] = h
-                        t.X[rows] = se2.compose(t.X[rows], se2.exp(d))
-                    elif block == "B":
-                        t.B[rows] += h
-                    else:
-                        getattr(t, block)[rows, c] += h
-                    return sub.evaluate(t, False)
-                h = 1e-6
-                num = (moved(h) - moved(-h)) / (2 * h)
-                assert np.abs(num - J[:, :, c]).max() < 2e-5 * max(1.0, np.abs(J[:, :, c]).max()), (g.name, block, off, c)
     assert {"wheel", "accel", "nhc", "slip", "gnss", "gnss_velocity", "bias_rw", "accel_bias_rw", "pose_prior"} <= names
 
 

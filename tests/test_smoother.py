@@ -121,3 +121,31 @@ def test_gnss_velocity_fixes_expose_drifts_without_an_accelerometer(drift_drive)
     assert _t_err(drive, res.trajectory) < 0.2 * _t_err(drive, og.trajectory)
     s = flag_scores(res.slip_flags(), interval_labels(res)["flag"])
     assert s["episodes_detected"] == s["episodes"] and s["precision"] > 0.9
+
+
+def test_standstill_factors_keep_full_weight_inside_their_gate(boreas_seq):
+    """A consumer MEMS IMU with gravity on the real route's hills (slip-free): the gyro bias lives on
+    the zero-rate factors at stops. Under GNC's Geman-McClure surrogate their inliers at 1-2 sigma
+    had weights 0.75-0.56 and the smoothed bias drifted off (RMS error 1.8x OG's, translation 1.28x
+    OG's); with the convex default (Huber at the gate) every zero-rate instance inside the gate keeps
+    weight 1, and bias and trajectory stay with OG's."""
+    from ogfg.pipeline import evaluate
+    d = simulate("nominal", f"boreas:{boreas_seq}", 1, duration_s=400, preset="consumer").drive
+    og = run_og(d)
+    t_og = evaluate(d, og.trajectory)[3]["t_err_percent"]
+    b = np.asarray(d.truth["gyro_bias"], float)
+    al = og.steps.alignment
+    b_yaw = (b @ al.R_level_imu.T)[:, 2] if al.gyro_levelled else b[:, 2]
+    ts = np.asarray(d.truth["stamps"], np.int64)
+    out = {}
+    for kernel in ("huber", "gnc"):                  # the default, and the old behaviour for comparison
+        r = smooth(d, SmootherOptions(standstill_robust=kernel), og=og, covariances=False)
+        zr = next(g for g in r.model.problem.groups if g.name == "zero_rate")
+        e = np.linalg.norm(zr.whitened(r.state, False)[0], axis=1)
+        bt = np.interp((r.model.stamps - ts[0]).astype(float), (ts - ts[0]).astype(float), b_yaw)
+        rms = lambda x: float(np.sqrt(np.mean(x ** 2)))  # noqa: E731
+        out[kernel] = (r.weights["zero_rate"][e * e <= zr.chi2], rms(r.state.B - bt) / rms(r.model.init.B - bt),
+                       evaluate(d, r.trajectory)[3]["t_err_percent"] / t_og)
+    w, bias_ratio, t_ratio = out["huber"]
+    assert np.all(w == 1.0) and bias_ratio <= 1.3 and t_ratio <= 1.15, out["huber"][1:]
+    assert out["gnc"][0].min() < 0.8 and out["gnc"][1] > 1.5 and out["gnc"][2] > 1.2, out["gnc"][1:]

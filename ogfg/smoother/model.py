@@ -87,6 +87,11 @@ class SmootherOptions:
                                        # start (a redescending kernel or GNC rejects them when the wheel is stiff)
     gnss_velocity_robust: str = "none"  # Doppler velocities are precise and rarely outliers; a robust kernel on
                                         # them lets them lose against a sliding wheel (measured: no drift found)
+    standstill_robust: str = "huber"   # zero-rate / zero-velocity kernel (k: the chi2 gate): convex and weight 1
+                                       # inside the gate -- GNC's Geman-McClure weights inliers at 1-2 sigma
+                                       # 0.75-0.56, which starved the gyro bias of its standstill information
+                                       # (consumer IMU, hills: smoothed 1.28x OG -> 1.09x); "none" (or
+                                       # robust="none") disables
 
 
 @dataclass
@@ -260,6 +265,12 @@ class _Ctx:
         return self.opt.robust if self.opt.robust != "none" else None
 
     @property
+    def standstill_robust(self):
+        """Kernel of the zero-rate / zero-velocity factors: none when the whole model is Gaussian."""
+        k = self.opt.standstill_robust
+        return None if self.opt.robust == "none" or k == "none" else k
+
+    @property
     def T_gw(self) -> np.ndarray:
         return np.asarray(self.drive.calib.T_gt_wheel, float).copy()
 
@@ -398,7 +409,7 @@ def _bias_groups(c: _Ctx) -> list[FactorGroup]:
         rate = np.add.reduceat(c.steps.dtheta_raw, c.kf[:-1])[si] / np.maximum(T, 1e-9)  # gyro = bias at rest
         # a standstill is a measurement that can be wrong (a missed slide): robust, like the slip prior
         out.append(_group("zero_rate", 1, si, partial(_prior_fn, block="B"),
-                          (np.sqrt(np.maximum(T, 1e-9)) / opt.sigma_gyro)[:, None, None], c.robust, opt,
+                          (np.sqrt(np.maximum(T, 1e-9)) / opt.sigma_gyro)[:, None, None], c.standstill_robust, opt,
                           target=rate[:, None]))
     return out
 
@@ -439,7 +450,7 @@ def _accel_groups(c: _Ctx):
         si = np.flatnonzero(c.still)
         zk = np.unique(np.concatenate([si, si + 1]))
         out.append(_group("zero_velocity", 2, zk, partial(_prior_fn, block="V"),
-                          _diag_sqrt_info(len(zk), [opt.sigma_zupt] * 2), c.robust, opt, target=np.zeros((len(zk), 2))))
+                          _diag_sqrt_info(len(zk), [opt.sigma_zupt] * 2), c.standstill_robust, opt, target=np.zeros((len(zk), 2))))
     return acc, out
 
 

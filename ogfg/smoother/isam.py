@@ -585,8 +585,8 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
 
 
 def smooth_incremental(drive: Drive, options: SmootherOptions | None = None, og: OGResult | None = None,
-                       update_every: int = 10, refresh_window: int = 100, relin_tol: float = 0.05,
-                       refresh_every: int = 30, fixed_lag_s: float | None = None, final_passes: int = 50,
+                       update_every: int = 10, refresh_window: int = 500, relin_tol: float = 0.05,
+                       refresh_every: int = 50, fixed_lag_s: float | None = None, final_passes: int = 50,
                        final_tol: float = 1e-4, final_theta_tol: float = 1e-9,
                        bias_params: BiasParams | None = None, covariances: bool = True,
                        isam_params: gtsam.ISAM2Params | None = None) -> SmootherResult:
@@ -595,7 +595,9 @@ def smooth_incremental(drive: Drive, options: SmootherOptions | None = None, og:
     ``update_every``: keyframes per iSAM2 update (10 at 10 Hz keyframes: one update per second of
     drive). Online relinearisation: every ``refresh_every`` keyframes, instances of the last
     ``refresh_window`` keyframes whose linear model is off by more than ``relin_tol`` [sigma] are
-    relinearised. At the end: at most ``final_passes`` passes relinearise the instances of the whole
+    relinearised (defaults at 10 Hz keyframes: the last 50 s, every 5 s; measured on the 1000 s drift
+    drive with Cauchy, the online estimate then ends 0.02 m from the final one instead of 2.2 m with
+    10 s every 3 s, the final passes take 3.2 s instead of 4.5 s, updates at most 16 ms instead of 11). At the end: at most ``final_passes`` passes relinearise the instances of the whole
     drive whose model is off by more than ``final_tol`` [sigma] or whose headings turned by more than
     ``final_theta_tol`` [rad] since their linearisation, until none is (``info.converged``; 0 passes:
     the online estimate). The heading tolerance sets how close the end gets to the batch optimum: a

@@ -199,6 +199,7 @@ class SolveInfo:
     converged: bool = False
     halvings: int = 0
     line_search_failed: bool = False      # a Gauss-Newton step no halving made descend (not converged)
+    norms: dict | None = field(default=None, repr=False)    # residual norms at the returned state
 
 
 def _scaled(delta, alpha: float):
@@ -276,8 +277,10 @@ class Problem:
     def residual_norms(self, state: State) -> dict:
         return {g.name: np.linalg.norm(g.whitened(state, False)[0], axis=1) for g in self.groups}
 
-    def cost(self, state: State) -> float:
-        own = sum(g.cost(e) for g, e in zip(self.groups, self.residual_norms(state).values()))
+    def cost(self, state: State, norms: dict | None = None) -> float:
+        """Total cost at ``state``; ``norms``: its :meth:`residual_norms`, when already known."""
+        norms = self.residual_norms(state) if norms is None else norms
+        own = sum(g.cost(norms[g.name]) for g in self.groups)
         return own + (self.extra.cost(state) if self.extra is not None else 0.0)
 
     def retract(self, state: State, delta) -> State:
@@ -586,13 +589,15 @@ class Problem:
 
     # -- solvers ------------------------------------------------------------------------------
     def solve(self, state: State, max_iters: int = 30, step_tol: float = 1e-9, cost_tol: float = 1e-14,
-              robust: bool = True, info: SolveInfo | None = None) -> tuple[State, SolveInfo]:
+              robust: bool = True, info: SolveInfo | None = None, norms: dict | None = None) -> tuple[State, SolveInfo]:
         """Gauss–Newton (IRLS when robust kernels are present) with step halving. Converged when the
         largest update is below ``step_tol`` or the cost drops by less than ``cost_tol`` (relative);
-        a step that no halving makes descend ends the loop **not** converged (``line_search_failed``)."""
+        a step that no halving makes descend ends the loop **not** converged (``line_search_failed``).
+        ``norms``: the residual norms at ``state`` when known; ``info.norms`` holds those of the result."""
         info = info or SolveInfo()
         t0 = time.perf_counter()
-        cost = self.cost(state)
+        norms = self.residual_norms(state) if norms is None else norms
+        cost = self.cost(state, norms)
         info.costs.append(cost)
         info.converged = False
         for _ in range(max_iters):
@@ -608,7 +613,8 @@ class Problem:
             alpha, accepted = 1.0, False
             for _h in range(8):
                 cand = self.retract(state, _scaled(delta, alpha))
-                c = self.cost(cand)
+                cand_norms = self.residual_norms(cand)
+                c = self.cost(cand, cand_norms)
                 if c <= cost * (1 + 1e-12) + 1e-15:
                     accepted = True
                     break
@@ -618,12 +624,13 @@ class Problem:
                 info.line_search_failed = True
                 break
             small_gain = cost - c <= cost_tol * cost
-            state, cost = cand, c
+            state, cost, norms = cand, c, cand_norms
             info.costs.append(cost)
             if np.abs(alpha * vec).max(initial=0.0) < step_tol or small_gain:
                 info.converged = True
                 break
         info.time_s += time.perf_counter() - t0
+        info.norms = norms
         return state, info
 
     def solve_gnc(self, state: State, factor: float = 2.0, inner_iters: int = 1,
@@ -645,9 +652,8 @@ class Problem:
             ex.gnc_weights = np.ones(len(ex))
         state, info = self.solve(state, max_iters=2, info=info)
 
-        def norms():
-            n = self.residual_norms(state)
-            return n, (ex.whitened_norms(state) if ex is not None else None)
+        def norms():                 # at the state the last solve returned (its own norms reused)
+            return info.norms, (ex.whitened_norms(state) if ex is not None else None)
         nrm, enrm = norms()
         e2max = [2 * float(np.max(nrm[g.name] ** 2)) / g.chi2 for g in gnc]
         if ex is not None:
@@ -659,7 +665,7 @@ class Problem:
                 g.weights = (mu * g.chi2 / (e2 + mu * g.chi2)) ** 2
             if ex is not None:
                 ex.gnc_weights = (mu * ex.chi2 / (enrm ** 2 + mu * ex.chi2)) ** 2
-            state, info = self.solve(state, max_iters=inner_iters if mu > 1 else 20, info=info)
+            state, info = self.solve(state, max_iters=inner_iters if mu > 1 else 20, info=info, norms=nrm)
             info.gnc_steps += 1
             nrm, enrm = norms()
             if mu <= 1.0 or info.gnc_steps >= max_outer:

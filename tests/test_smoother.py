@@ -139,7 +139,7 @@ def test_standstill_factors_keep_full_weight_inside_their_gate(boreas_seq):
     ts = np.asarray(d.truth["stamps"], np.int64)
     out = {}
     for kernel in ("huber", "gnc"):                  # the default, and the old behaviour for comparison
-        r = smooth(d, SmootherOptions(standstill_robust=kernel), og=og, covariances=False)
+        r = smooth(d, SmootherOptions(zero_rate_robust=kernel), og=og, covariances=False)
         zr = next(g for g in r.model.problem.groups if g.name == "zero_rate")
         e = np.linalg.norm(zr.whitened(r.state, False)[0], axis=1)
         bt = np.interp((r.model.stamps - ts[0]).astype(float), (ts - ts[0]).astype(float), b_yaw)
@@ -149,3 +149,30 @@ def test_standstill_factors_keep_full_weight_inside_their_gate(boreas_seq):
     w, bias_ratio, t_ratio = out["huber"]
     assert np.all(w == 1.0) and bias_ratio <= 1.3 and t_ratio <= 1.15, out["huber"][1:]
     assert out["gnc"][0].min() < 0.8 and out["gnc"][1] > 1.5 and out["gnc"][2] > 1.2, out["gnc"][1:]
+
+
+def test_a_wrong_standstill_in_a_slide_is_rejected():
+    """The standstill detector can be wrong: call every locked-wheel slide of a drift drive a stop
+    (encoder still, the car sliding at > 3 m/s) and the smoother must reject those zero-velocity /
+    zero-rate factors (``standstill_rejected``) and keep its accuracy. A convex kernel on the zero
+    velocity (Huber, briefly the default) gave 2.3 % here: only a redescending one discards a wrong
+    stop; the zero rate's Huber pulls the bias boundedly."""
+    import dataclasses
+
+    from ogfg.pipeline import evaluate
+    d = simulate("locked_drift", "suburbs", 1, duration_s=200, preset="realistic").drive
+    og = run_og(d)
+    tr = d.truth
+    ts = np.asarray(tr["stamps"], np.int64)
+    locked = (np.asarray(tr["wheel_rolling_speed"]) < 0.1) & (np.asarray(tr["wheel_ground_speed"]) > 3.0)
+    at = lambda stamps: np.interp((stamps - ts[0]).astype(float), (ts - ts[0]).astype(float),  # noqa: E731
+                                  locked.astype(float)) > 0.5
+    q = at(og.steps.stamps)
+    assert q.sum() > 200 and not (og.steps.still & q).any()       # the detector itself does not call them stops
+    wrong = dataclasses.replace(og, steps=dataclasses.replace(og.steps, still=og.steps.still | q))
+    good = smooth(d, og=og, covariances=False)
+    res = smooth(d, og=wrong, covariances=False)
+    t_good, t_wrong = (evaluate(d, r.trajectory)[3]["t_err_percent"] for r in (good, res))
+    lk = at(res.model.stamps[:-1]) & res.model.still
+    assert lk.sum() >= 10 and np.all(res.standstill_rejected()[lk])
+    assert t_wrong <= max(1.5 * t_good, 0.2), (t_good, t_wrong)

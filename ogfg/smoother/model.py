@@ -87,11 +87,13 @@ class SmootherOptions:
                                        # start (a redescending kernel or GNC rejects them when the wheel is stiff)
     gnss_velocity_robust: str = "none"  # Doppler velocities are precise and rarely outliers; a robust kernel on
                                         # them lets them lose against a sliding wheel (measured: no drift found)
-    standstill_robust: str = "huber"   # zero-rate / zero-velocity kernel (k: the chi2 gate): convex and weight 1
-                                       # inside the gate -- GNC's Geman-McClure weights inliers at 1-2 sigma
-                                       # 0.75-0.56, which starved the gyro bias of its standstill information
-                                       # (consumer IMU, hills: smoothed 1.28x OG -> 1.09x); "none" (or
-                                       # robust="none") disables
+    zero_rate_robust: str = "huber"    # zero-rate kernel (k: the chi2 gate): convex and weight 1 inside the gate
+                                       # -- GNC's Geman-McClure weights inliers at 1-2 sigma 0.75-0.56, which
+                                       # starved the gyro bias of its standstill information (consumer IMU,
+                                       # hills: smoothed 1.28x OG -> 1.09x); a wrong stop (a slide) pulls the bias
+                                       # only boundedly (measured: every lock of a drift called a stop, 0.085 %).
+                                       # Zero velocity keeps ``robust``: under Huber the same wrong stops gave
+                                       # 2.09 %. "none" (or robust="none") disables
 
 
 @dataclass
@@ -265,9 +267,9 @@ class _Ctx:
         return self.opt.robust if self.opt.robust != "none" else None
 
     @property
-    def standstill_robust(self):
-        """Kernel of the zero-rate / zero-velocity factors: none when the whole model is Gaussian."""
-        k = self.opt.standstill_robust
+    def zero_rate_robust(self):
+        """Kernel of the zero-rate factors: none when the whole model is Gaussian."""
+        k = self.opt.zero_rate_robust
         return None if self.opt.robust == "none" or k == "none" else k
 
     @property
@@ -409,7 +411,7 @@ def _bias_groups(c: _Ctx) -> list[FactorGroup]:
         rate = np.add.reduceat(c.steps.dtheta_raw, c.kf[:-1])[si] / np.maximum(T, 1e-9)  # gyro = bias at rest
         # a standstill is a measurement that can be wrong (a missed slide): robust, like the slip prior
         out.append(_group("zero_rate", 1, si, partial(_prior_fn, block="B"),
-                          (np.sqrt(np.maximum(T, 1e-9)) / opt.sigma_gyro)[:, None, None], c.standstill_robust, opt,
+                          (np.sqrt(np.maximum(T, 1e-9)) / opt.sigma_gyro)[:, None, None], c.zero_rate_robust, opt,
                           target=rate[:, None]))
     return out
 
@@ -450,7 +452,7 @@ def _accel_groups(c: _Ctx):
         si = np.flatnonzero(c.still)
         zk = np.unique(np.concatenate([si, si + 1]))
         out.append(_group("zero_velocity", 2, zk, partial(_prior_fn, block="V"),
-                          _diag_sqrt_info(len(zk), [opt.sigma_zupt] * 2), c.standstill_robust, opt, target=np.zeros((len(zk), 2))))
+                          _diag_sqrt_info(len(zk), [opt.sigma_zupt] * 2), c.robust, opt, target=np.zeros((len(zk), 2))))
     return acc, out
 
 
@@ -509,8 +511,7 @@ def _wheel_fn(s: State, kf, D, jac, T_gw, use_U, use_W=False):
         if use_W:
             n = s.W.shape[1]
             H[("W", 0)] = np.repeat(Hu[:, :, :1] / n, n, axis=2)
-            Hu = Hu.copy()
-            Hu[:, :, 0] = 0.0
+            Hu[:, :, 0] = 0.0                      # U's forward part: replaced by mean(W)
         H[("U", 0)] = Hu
     return e, H
 

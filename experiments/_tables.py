@@ -1,9 +1,12 @@
 """Helpers shared by the experiment scripts (run as ``python experiments/X.py``, so this folder is on
-``sys.path``): Markdown/CSV tables and a best-of timer."""
+``sys.path``): Markdown/CSV tables, pooled flag scores, the common command-line options and a
+best-of timer."""
 from __future__ import annotations
 
+import argparse
 import csv
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -40,3 +43,23 @@ def best_of(fn, n: int = 3):
         out = fn()
         best = min(best, time.perf_counter() - t)
     return best, out
+
+
+def prf(tp, flagged, true):
+    """Pooled precision, recall, F1 from counts: NaN where undefined (no flags / no true labels),
+    F1 0 when there are true labels but no hit."""
+    p = tp / flagged if flagged else float("nan")
+    r = tp / true if true else float("nan")
+    f1 = 2 * p * r / (p + r) if flagged and true and (p + r) > 0 else (0.0 if true else float("nan"))
+    return p, r, f1
+
+
+def seeded_run_parser(doc: str, quick_help: str, duration_s: float, out: Path) -> argparse.ArgumentParser:
+    """The options of the simulated-drive tables: --quick, --seeds (3), --duration, --out."""
+    ap = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help=quick_help)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=duration_s, metavar="S",
+                    help=f"drive length [s] (default {duration_s:g})")
+    ap.add_argument("--out", type=Path, default=out)
+    return ap

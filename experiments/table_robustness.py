@@ -34,7 +34,6 @@ seeds), ``table_robustness_runs.csv`` (every drive) and ``table_robustness.png``
 """
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -43,7 +42,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _tables import md_table, write_csv  # noqa: E402
+from _tables import md_table, prf, seeded_run_parser, write_csv  # noqa: E402
 
 OUT = HERE / "results"
 REPLAY = HERE.parent.parent / "shared" / "data" / "boreas" / "boreas-2021-09-02-11-42"
@@ -122,16 +121,14 @@ def summarise(runs):
     for name, route in keys:
         rs = [r for r in runs if r["scenario"] == name and r["route"] == route]
         tp, nf, nt = (sum(r[k] for r in rs) for k in ("tp", "n_flagged", "n_true"))
-        p, rc = tp / max(nf, 1), tp / max(nt, 1)
+        p, rc, f1 = (None if np.isnan(x) else x for x in prf(tp, nf, nt))
         og, ogt, sm = (float(np.mean([r[k] for r in rs])) for k in ("OG [%]", "OG true bias [%]", "smoothed [%]"))
         slip_free = SCENARIOS[name][2]
         tpb, nb, nfc = (sum(r[k] for r in rs) for k in ("tp_big", "n_big", "n_flagged_clean"))
-        pb, rb = (tpb / max(tpb + nfc, 1)), tpb / max(nb, 1)       # flags on slip-free intervals are the false ones
-        f1b = 2 * pb * rb / max(pb + rb, 1e-12) if nb else None
+        f1b = prf(tpb, tpb + nfc, nb)[2] if nb else None         # flags on slip-free intervals are the false ones
         row = {"scenario": name, "route": route, "preset": SCENARIOS[name][1], "seeds": len(rs),
                "km": float(np.mean([r["km"] for r in rs])), "OG [%]": og, "OG true bias [%]": ogt,
-               "smoothed [%]": sm, "flag P": p if nf else None, "flag R": rc if nt else None,
-               "flag F1": 2 * p * rc / max(p + rc, 1e-12) if nt else None, "F1 > 0.1 m/s": f1b,
+               "smoothed [%]": sm, "flag P": p, "flag R": rc, "flag F1": f1, "F1 > 0.1 m/s": f1b,
                "flagged [%]": 100 * nf / max(sum(r["n_intervals"] for r in rs), 1),
                "episodes": f"{sum(r['episodes_detected'] for r in rs)}/{sum(r['episodes'] for r in rs)}"}
         for kind in ("lock", "spin"):
@@ -179,12 +176,7 @@ def plot(rows, path):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="smoke mode: 1 seed, 90 s, suburbs, 4 scenarios")
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--duration", type=float, default=400.0, metavar="S", help="drive length [s] (default 400)")
-    ap.add_argument("--out", type=Path, default=OUT)
-    a = ap.parse_args(argv)
+    a = seeded_run_parser(__doc__, "smoke mode: 1 seed, 90 s, suburbs, 4 scenarios", 400.0, OUT).parse_args(argv)
     names = list(SCENARIOS)
     routes = ["suburbs"] + (["replay"] if (REPLAY / "applanix" / "radar_poses.csv").is_file() else [])
     seeds = list(range(1, a.seeds + 1))

@@ -50,7 +50,7 @@ ESTIMATORS = ("OG old", "OG current", *SMOOTHERS)
 # ----------------------------------------------------------------------------- helpers
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _tables import md_table, write_csv  # noqa: E402  (shared table helpers)
+from _tables import md_table, prf, write_csv  # noqa: E402  (shared table helpers)
 
 
 def sim(scenario, route, seed, duration):
@@ -122,13 +122,6 @@ def _runs(mask):
     m = np.concatenate([[0], np.asarray(mask, np.int8), [0]])
     d = np.diff(m)
     return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
-
-
-def prf(tp, flagged, true):
-    p = tp / flagged if flagged else float("nan")
-    r = tp / true if true else float("nan")
-    f1 = 2 * p * r / (p + r) if flagged and true and (p + r) > 0 else (0.0 if true else float("nan"))
-    return p, r, f1
 
 
 def summarise(runs: list[dict]) -> list[dict]:

@@ -29,7 +29,6 @@ writes ``OUT/table_wheels.md``, ``table_wheels.csv`` (per case, means over seeds
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -39,7 +38,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _tables import md_table, write_csv  # noqa: E402
+from _tables import md_table, prf, seeded_run_parser, write_csv  # noqa: E402
 
 OUT = HERE / "results"
 IMU_VARIANTS = ("accel", "motion prior", "no accel")
@@ -124,9 +123,7 @@ def summarise(runs):
     for v, w, imu in keys:
         rs = [r for r in runs if (r["vehicle"], r["wheels"], r["imu"]) == (v, w, imu)]
         tp, fl, tr = (sum(r[k] for r in rs) for k in ("tp", "n_flagged", "n_true"))
-        p = tp / fl if fl else float("nan")
-        rc = tp / tr if tr else float("nan")
-        f1 = 2 * p * rc / (p + rc) if fl and tr and p + rc > 0 else 0.0
+        p, rc, f1 = prf(tp, fl, tr)
         out.append({"vehicle": v, "wheels": w, "imu": imu, "seeds": len(rs),
                     "OG [%]": float(np.mean([r["OG [%]"] for r in rs])),
                     "smoothed [%]": float(np.mean([r["smoothed [%]"] for r in rs])),
@@ -137,12 +134,7 @@ def summarise(runs):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="smoke mode: 1 seed, 120 s")
-    ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--duration", type=float, default=300.0, metavar="S", help="drive length [s] (default 300)")
-    ap.add_argument("--out", type=Path, default=OUT)
-    a = ap.parse_args(argv)
+    a = seeded_run_parser(__doc__, "smoke mode: 1 seed, 120 s", 300.0, OUT).parse_args(argv)
     seeds = [1] if a.quick else list(range(1, a.seeds + 1))
     if a.quick:
         a.duration = 120.0

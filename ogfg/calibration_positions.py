@@ -54,6 +54,7 @@ import numpy as np
 
 from factors import se2
 
+from .arrays import run_starts
 from .drive import Calibration, Drive
 from .errors import InputError
 
@@ -116,7 +117,7 @@ def thin_fixes(stamps_ns, max_rate_hz):
     if not max_rate_hz:
         return np.arange(len(stamps_ns))
     b = (stamps_ns - stamps_ns[0]) // int(round(1e9 / max_rate_hz))
-    return np.flatnonzero(np.concatenate([[True], b[1:] != b[:-1]]))
+    return run_starts(b)[1]
 
 
 def position_data(drives: list[Drive], m0: float, yaw: float, segment_s: float = 60.0,

@@ -31,6 +31,7 @@ from scipy.signal import lfilter
 from factors import se2
 
 from . import standstill as SS
+from .arrays import sorted_unique
 from .drive import Drive
 from .errors import InputError
 from .imu_alignment import AlignmentOptions, ImuAlignment, align_imu
@@ -149,11 +150,6 @@ def check_coverage(drive: Drive, max_gap_s: float = 1.0):
                          "time spans do not overlap")
 
 
-def _union_sorted(a, b):
-    """Sorted union of two sorted int64 arrays (np.union1d's hash-based unique is ~30x slower)."""
-    s = np.sort(np.concatenate([a, b]), kind="stable")
-    return s[np.concatenate([[True], s[1:] != s[:-1]])]
-
 
 def bias_and_standstill(drive: Drive, params: BiasParams) -> tuple[np.ndarray, Standstill, ImuAlignment, list]:
     """Gyro bias at the IMU stamps, the standstill detector's output and the IMU alignment, in the
@@ -181,8 +177,8 @@ def merged_steps(drive: Drive, params: BiasParams | None = None) -> OdometryStep
     enc, imu = drive.encoder, drive.imu
     t0 = max(enc.stamps[0], imu.stamps[0])
     t1 = min(enc.stamps[-1], imu.stamps[-1])
-    st = _union_sorted(enc.stamps[(enc.stamps >= t0) & (enc.stamps <= t1)],
-                       imu.stamps[(imu.stamps >= t0) & (imu.stamps <= t1)])
+    st = sorted_unique(np.concatenate([enc.stamps[(enc.stamps >= t0) & (enc.stamps <= t1)],
+                                       imu.stamps[(imu.stamps >= t0) & (imu.stamps <= t1)]]))
     tf = (st - t0).astype(float)
     c = np.interp(tf, (enc.stamps - t0).astype(float), enc.counts.astype(float))
     bias_g, still_g, al, warnings = bias_and_standstill(drive, params)

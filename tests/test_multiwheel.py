@@ -378,10 +378,7 @@ def test_cli_smooth_and_calibrate_take_joint_state_bags_and_csv_logs(car, tmp_pa
         assert ("slip_rear_left_mps" in header) == (name == "bag"), (name, header)
         cal = tmp_path / f"calib_{name}.yaml"
         assert main(["-q", "calibrate", str(src), *extra, "--out", str(cal), "--n-boot", "10"]) == 0, name
-        got = yaml.safe_load(cal.read_text())["wheels"]
-        names = {w["name"] if isinstance(w, dict) and "name" in w else w for w in got} if isinstance(got, list) \
-            else set(got)
-        assert names == {"rear_left", "rear_right"}, (name, got)
-        entries = got if isinstance(got, dict) else {w["name"]: w for w in got}
-        for wn in names:
-            assert abs(entries[wn]["m_per_count"] / truth[wn].m_per_count - 1) < 2e-3, (name, wn, entries[wn])
+        got = yaml.safe_load(cal.read_text())["wheels"]            # {name: {m_per_count, T_gt_wheel}}
+        assert set(got) == {"rear_left", "rear_right"}, (name, got)
+        for wn, entry in got.items():
+            assert abs(entry["m_per_count"] / truth[wn].m_per_count - 1) < 2e-3, (name, wn, entry)

@@ -57,6 +57,7 @@ import numpy as np
 from factors import se2
 
 from .. import progress
+from ..arrays import run_starts, sorted_unique
 from ..drive import Drive
 from .bigstack import BIG_STACK_VARIABLES, run_with_big_stack
 from ..og import BiasParams, OGResult, run_og
@@ -241,20 +242,6 @@ def _robustify(sub: FactorGroup, rw: np.ndarray):
     return sw, alpha, sw / (1.0 - alpha)
 
 
-def _unique(a) -> np.ndarray:
-    """Sorted unique integers (sort + dedupe: numpy 2.4's np.unique takes a hash path ~30x slower)."""
-    a = np.sort(np.asarray(a, np.int64).ravel())
-    return a[np.concatenate([[True], a[1:] != a[:-1]])] if len(a) else a
-
-
-def _run_starts(a_sorted) -> tuple[np.ndarray, np.ndarray]:
-    """(values, first index) of the runs of a sorted integer array."""
-    if not len(a_sorted):
-        return a_sorted, np.zeros(0, np.int64)
-    first = np.flatnonzero(np.concatenate([[True], a_sorted[1:] != a_sorted[:-1]]))
-    return a_sorted[first], first
-
-
 _UNIT = {}
 
 
@@ -272,7 +259,7 @@ def _pair_rows(gs, sel, J, b, keymap: KeyMap):
     JJ = np.zeros((n, m, 2 * D))
     shift = gs.g.kf[sel] - pair                      # 1 for an instance on its pair's second keyframe alone
     for i, off in enumerate(gs.offsets):
-        for sh in _unique(shift):
+        for sh in sorted_unique(shift):
             rows = shift == sh
             c = (off + sh) * D
             JJ[rows, :, c:c + D] = J[rows, :, i * D:(i + 1) * D]
@@ -288,13 +275,13 @@ def _stack_by_pair(parts, keymap: KeyMap):
     b = np.concatenate([bb.reshape(-1) for *_, bb in parts])
     order = np.argsort(P, kind="stable")
     P, J, b = P[order], J[order], b[order]
-    up, starts = _run_starts(P)
+    up, starts = run_starts(P)
     ends = np.append(starts[1:], len(P))
     base = keymap.base
     gfg = gtsam.GaussianFactorGraph()
     for k, a, e in zip(up.tolist(), starts.tolist(), ends.tolist()):
         gfg.add(base | k, J[a:e, :D], base | (k + 1), J[a:e, D:], b[a:e], _unit(e - a))
-    return gfg, up, _unique(np.concatenate([up, up + 1]))
+    return gfg, up, sorted_unique(np.concatenate([up, up + 1]))
 
 
 def _build(pairs, linear_items, groups, state: State, keymap: KeyMap, init: State):
@@ -345,7 +332,7 @@ def _stacked_graph(entries, keymap: KeyMap):
     J, b, k = np.concatenate(rows_J), np.concatenate(rows_b), np.concatenate(rows_k)
     order = np.argsort(k, kind="stable")
     J, b, k = J[order], b[order], k[order]
-    uk, starts = _run_starts(k)
+    uk, starts = run_starts(k)
     ends = np.append(starts[1:], len(k))
     two = np.logical_or.reduceat(np.any(J[:, D:] != 0.0, axis=1), starts)
     base = keymap.base
@@ -355,7 +342,7 @@ def _stacked_graph(entries, keymap: KeyMap):
             gfg.add(base | kk, J[a:e, :D], base | (kk + 1), J[a:e, D:], b[a:e], _unit(e - a))
         else:
             gfg.add(base | kk, J[a:e, :D], b[a:e], _unit(e - a))
-    return gfg, _unique(np.concatenate([uk, uk[two] + 1]))
+    return gfg, sorted_unique(np.concatenate([uk, uk[two] + 1]))
 
 
 def _predict(model: Model, s: State, i0: int, i1: int):
@@ -435,7 +422,7 @@ def _stale(groups, pair_fidx, est, lo: int, hi: int, tol: float, theta_tol: floa
         err, slope = gs.staleness(cand, est, np.isfinite(theta_tol))
         stale = (err > tol) | (slope > theta_tol)
         out.append(gs.pair[cand[stale]])
-    return _unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
+    return sorted_unique(np.concatenate(out)) if out else np.zeros(0, np.int64)
 
 
 def _extrapolated(keymap: KeyMap, old: State, new: State, ratios: list) -> State:
@@ -527,7 +514,7 @@ def _run(model: Model, keymap: KeyMap, params, robust: str, update_every: int, r
         if check:
             last_check = n_in
             stale = _stale(groups, pair_fidx, est, max(0, n_in - refresh_window, n_gone), n_in, relin_tol)
-        info.factors_refreshed += run_update(_unique(np.concatenate([new_pairs, stale])), lin_items, np.arange(n_in, n_new))
+        info.factors_refreshed += run_update(sorted_unique(np.concatenate([new_pairs, stale])), lin_items, np.arange(n_in, n_new))
         n_in = n_new
         times.append(time.perf_counter() - tu)
         bar.update(n_in)

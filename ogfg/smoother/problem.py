@@ -202,6 +202,22 @@ class SolveInfo:
     norms: dict | None = field(default=None, repr=False)    # residual norms at the returned state
 
 
+def _band_cholesky(ab: np.ndarray) -> np.ndarray:
+    """Cholesky factor (LAPACK dpbtrf, upper band storage) of the banded information matrix ``ab``,
+    with a tiny diagonal jitter (1e-10, then 1e-7 of its largest diagonal) where it is numerically
+    singular; ``ab`` is not modified."""
+    info = 0
+    for jitter in (0.0, 1e-10, 1e-7):
+        a = np.array(ab, order="F")
+        if jitter:
+            a[-1] += jitter * max(float(ab[-1].max()), 1.0)
+        c, info = lapack.dpbtrf(a, lower=0, overwrite_ab=1)
+        if info == 0:
+            return c
+    raise LinAlgError(f"smoother: information matrix not positive definite (dpbtrf info {info}); "
+                      "a variable is unconstrained")
+
+
 def _scaled(delta, alpha: float):
     """``alpha`` times a step (a vector, or (vector, VectorValues))."""
     if alpha == 1.0:
@@ -509,7 +525,7 @@ class Problem:
         same step as :meth:`general_step` (tested to 1e-9 m), in ~|S| nb banded solves instead of a
         gtsam variable per keyframe. Returns (delta vector, {user key: step})."""
         import gtsam
-        from scipy.linalg import cholesky
+        from scipy.linalg import cholesky, solve_triangular
         L = self.layout
         nb, n = L.nb, L.n
         ab, g = self.normal_equations(state, robust)
@@ -529,24 +545,13 @@ class Problem:
         rhs[cS] = 0.0
         MIS = rhs[:, 1:]
         # the band with S decoupled: zero S's rows and columns, unit diagonal
-        a = np.asfortranarray(ab)
-        if a is ab:
-            a = a.copy(order="F")
+        a = np.array(ab, order="F")
         a[:, cS] = 0.0
         for d in range(1, u + 1):                            # entries (c, c + d) of row c live in column c + d
             cols = cS + d
             a[u - d, cols[cols < n]] = 0.0
         a[u, cS] = 1.0
-        for jitter in (0.0, 1e-10, 1e-7):
-            f = a.copy(order="F") if jitter else a
-            if jitter:
-                f[-1] += jitter * max(float(ab[-1].max()), 1.0)
-            c_, info = lapack.dpbtrf(f, lower=0, overwrite_ab=0 if jitter == 0.0 else 1)
-            if info == 0:
-                break
-        else:
-            raise LinAlgError(f"smoother: information matrix not positive definite (dpbtrf info {info})")
-        sol, info = lapack.dpbtrs(c_, rhs, lower=0, overwrite_b=0)
+        sol, _ = lapack.dpbtrs(_band_cholesky(a), rhs, lower=0)
         z0, Z = sol[:, 0], sol[:, 1:]
         HS = MSS - MIS.T @ Z
         rS = -g[cS] - MIS.T @ z0
@@ -558,7 +563,7 @@ class Problem:
         sep = gtsam.Symbol("\x7e", 0).key()
         where = {int(k): i for i, k in enumerate(kfs.tolist())}
         gfg = gtsam.GaussianFactorGraph()
-        gfg.add(sep, R, np.linalg.solve(R.T, rS), gtsam.noiseModel.Unit.Create(m))
+        gfg.add(sep, R, solve_triangular(R, rS, trans="T"), gtsam.noiseModel.Unit.Create(m))
         for ks, blocks, b in self.extra.linear_factors(state, lambda k: (sep, where[int(k)] * nb, m)):
             _add_jacobian(gfg, ks, blocks, b)
         vv = gfg.optimize(gtsam.Ordering.ColamdGaussianFactorGraph(gfg))
@@ -569,7 +574,7 @@ class Problem:
         return delta, user
 
     def step(self, state: State, robust: bool = True):
-        """Gauss–Newton step: banded Cholesky (LAPACK dpbsv) on a pure chain; with extra factors on a
+        """Gauss–Newton step: banded Cholesky (:func:`_band_cholesky`) on a pure chain; with extra factors on a
         few keyframes :meth:`separator_step`, else :meth:`general_step` (then (vector, {user key: step}))."""
         if self.general:
             kfs = self.separator()
@@ -577,15 +582,8 @@ class Problem:
                 return self.separator_step(state, robust, kfs)
             return self.general_step(state, robust)
         ab, g = self.normal_equations(state, robust)
-        for jitter in (0.0, 1e-10, 1e-7):
-            a = ab.copy() if jitter else ab
-            if jitter:
-                a[-1] += jitter * max(float(ab[-1].max()), 1.0)
-            _, x, info = lapack.dpbsv(a, -g, lower=0, overwrite_ab=1, overwrite_b=0)
-            if info == 0:
-                return x
-        raise LinAlgError(f"smoother: information matrix not positive definite (dpbsv info {info}); "
-                          "a variable is unconstrained")
+        x, _ = lapack.dpbtrs(_band_cholesky(ab), -g, lower=0)
+        return x
 
     # -- solvers ------------------------------------------------------------------------------
     def solve(self, state: State, max_iters: int = 30, step_tol: float = 1e-9, cost_tol: float = 1e-14,

@@ -335,9 +335,14 @@ the yaw is not observable from positions and held at the truth).
   with its grades); the yaw's std is still ~5 % small (std / RMS 0.95; 91 % within 2 std, 90 % on
   the replayed route), with no bias left (the errors come from the GT's 2 s correlated velocity
   noise: with white GT noise alone std / RMS is 1.1 over 30 drives).
-* **Position method**: the forward lever arm (wheel frame) is biased by ~-15 cm (86 % coverage):
-  OG itself ignores the rear axle's side slip in turns (the compliance), which the per-segment
-  alignments cannot absorb; scale and lateral lever arm are covered. Not changed here.
+* **Position method: cornering compliance** (fixed): the forward lever arm (wheel frame) was
+  biased by -14 cm (RMS 17.7 cm, 86 % within 2 std): OG ignores the rear axle's side slip in turns,
+  C u^2 omega, which a rigid model can only explain by a forward lever arm. The position model now
+  carries C as a nuisance (OG's displacement gets the sideways ``C u omega J dp``, u omega from OG's
+  speed and yaw rate; bounded C <= 0 as in the velocity method): mean error -0.6 cm, RMS 14 cm,
+  99 % within 2 std. That std is now **pessimistic** (mean 31 cm vs RMS 14 cm; 37 vs 11 cm on the
+  replayed real route): C and the forward lever arm separate only through turns at different speeds,
+  and bootstrap replicates that miss some of the few turning segments cannot separate them.
 
 Real Boreas data: the shared sequence's pose files (10 Hz) carry ``angvel_x/y`` with ~0.04 rad/s
 of sample-to-sample noise that their velocities do not show (about 0.05 m/s on a 0.2 s window at

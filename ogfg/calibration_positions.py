@@ -10,13 +10,19 @@ the wheel scale, headings from the gyro alone. Per segment ``k`` (reference time
 and fix ``j`` at time ``t``:
 
     dpsi(t)  = eps (theta(t) - theta(t_k)) - db_k (t - t_k)            heading correction [rad]
-    c(t)     = sum over OG steps since the segment start of R(dpsi) dp_OG    (wheel displacement, m0)
+    c(t)     = sum over OG steps since the segment start of R(dpsi) (dp_OG + C u omega J dp_OG)
+                                                                         (wheel displacement, m0)
     q(t)     = lam c(t) - R(theta(t) + dpsi(t) - yaw) p                  GT-frame origin (antenna)
     fix_j   ~= R(phi_k) (q(t) - qc_k) + gc_k + tr_k                       [m, local ENU]
 
 * estimated, shared by all segments: ``lam`` (m_per_count = lam m0), ``p`` = (x, y), the wheel's
   position in the GT frame (so ``-R(-yaw) p`` is the GT origin -- the antenna -- in the wheel
-  frame), and ``eps``, a gyro scale-factor error (a nuisance with a weak 1 % prior; reported);
+  frame), ``eps``, a gyro scale-factor error (a nuisance with a weak 1 % prior; reported), and
+  ``C`` [rad per m/s^2], the rear axle's cornering compliance (a nuisance, as in
+  :mod:`ogfg.calibration`: in a turn the wheel slides sideways at ``C u^2 omega``, u omega from OG's
+  speed and yaw rate; ``J`` rotates by +90 deg; bounded to C <= 0, weak 1 deg per m/s^2 prior).
+  Without it that side slip looks like a forward lever arm ``C E[u^2]`` (-14 cm on the realistic
+  preset, ``experiments/results/calibration_coverage.md``);
 * nuisance per segment: a rigid SE(2) alignment (``phi_k``, ``tr_k``; ``qc_k``, ``gc_k`` are fixed
   centring constants) and a residual gyro bias ``db_k`` [rad/s] (OG's own bias estimate is kept);
 * **not observable, held at the initial value**: the wheel's yaw in the GT frame. A GNSS fix has
@@ -58,13 +64,16 @@ from .arrays import run_starts
 from .drive import Calibration, Drive
 from .errors import InputError
 
-GLOBAL_NAMES = ("scale", "x", "y", "gyro_scale")       # lam (relative), p [m], eps (relative)
+GLOBAL_NAMES = ("scale", "x", "y", "gyro_scale", "compliance")   # lam (relative), p [m], eps (relative), C [rad per m/s^2]
+NG = len(GLOBAL_NAMES)
 GYRO_SCALE_PRIOR = 0.01        # 1-sigma prior of the gyro scale-factor error eps
+COMPLIANCE_PRIOR = np.radians(1.0)   # 1-sigma prior of C [rad per m/s^2] (numerical safety; cars: 0.1-0.5 deg)
+HELD = 1e12                    # prior information that holds a global at its prior value
 BIAS_PRIOR = 0.01              # rad/s, 1-sigma prior of the per-segment residual bias (numerical safety)
 MIN_SEGMENTS = 3
 MIN_BOOT_SEGMENTS = 10         # fewer segments: a warning (the std rests on few blocks)
 MIN_FIXES_PER_SEGMENT = 10
-STEP_TOL = np.array([1e-8, 1e-5, 1e-5, 1e-7])
+STEP_TOL = np.array([1e-8, 1e-5, 1e-5, 1e-7, 1e-7])
 GRID_HZ = 20.0                 # OG is sampled at the fixes and on this grid (perturbation integral)
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
@@ -79,6 +88,7 @@ class PositionData:
     dp: np.ndarray            # (G, 2) OG displacement from the previous grid point (0 at segment starts)
     tau_mid: np.ndarray       # (G,) time of the increment's midpoint - t_k
     dth_mid: np.ndarray       # (G,) OG heading at the midpoint - heading at t_k
+    lat_acc: np.ndarray       # (G,) u omega over the increment [m/s^2] (OG speed x yaw rate; 0 at segment starts)
     theta: np.ndarray         # (G,) OG heading (unwrapped) at the grid points
     tau: np.ndarray           # (G,)
     dth: np.ndarray           # (G,)
@@ -170,6 +180,14 @@ def position_data(drives: list[Drive], m0: float, yaw: float, segment_s: float =
         tau_mid = np.concatenate([[0.0], 0.5 * (tau[1:] + tau[:-1])])
         dth_mid = np.concatenate([[0.0], 0.5 * (dth[1:] + dth[:-1])])
         tau_mid[first], dth_mid[first] = tau[first], dth[first]
+        # lateral acceleration u omega of every increment (the compliance term): signed OG speed
+        # along the mid heading times the OG yaw rate, both averaged over the increment
+        h = np.diff(gs) * 1e-9
+        h = np.concatenate([[1.0], np.where(first[1:], 1.0, h)])
+        th_m = np.concatenate([[0.0], 0.5 * (th[1:] + th[:-1])])
+        u = (dp[:, 0] * np.cos(th_m) + dp[:, 1] * np.sin(th_m)) / h
+        lat_acc = u * np.concatenate([[0.0], np.diff(th)]) / h
+        lat_acc[first] = 0.0
         length = np.bincount(gk, np.linalg.norm(dp, axis=1), minlength=k)
         turn = np.bincount(gk, np.abs(np.concatenate([[0.0], np.diff(th)]) * ~first), minlength=k)
         nfix = np.bincount(fseg, minlength=k)
@@ -187,7 +205,7 @@ def position_data(drives: list[Drive], m0: float, yaw: float, segment_s: float =
         new[ok] = nseg + np.arange(ok.sum())
         gm, fm = ok[gk], ok[fseg]
         gidx = np.cumsum(gm) - 1                          # old grid index -> new (within the drive)
-        parts.append(dict(dp=dp[gm], tau_mid=tau_mid[gm], dth_mid=dth_mid[gm], theta=th[gm], tau=tau[gm],
+        parts.append(dict(dp=dp[gm], tau_mid=tau_mid[gm], dth_mid=dth_mid[gm], lat_acc=lat_acc[gm], theta=th[gm], tau=tau[gm],
                           dth=dth[gm], grid_seg=new[gk[gm]], fix_grid=gidx[fix_grid[fm]], fix_xy=fxy[fm],
                           fix_seg=new[fseg[fm]], fix_stamps=fst[fm], seg_drive=np.full(ok.sum(), i),
                           seg_span=np.column_stack([edges[:-1], edges[1:]])[ok], seg_length=length[ok],
@@ -216,14 +234,16 @@ def _rot(a):
 
 
 def model(data: PositionData, g: np.ndarray, L: np.ndarray, jac: bool = True):
-    """Residuals (N, 2) [m] of the fixes for globals ``g`` = (lam, px, py, eps) and locals ``L``
-    (K, 4) = (phi, trx, try, db) per segment; with ``jac`` also d r / d g (N, 2, 4) and
+    """Residuals (N, 2) [m] of the fixes for globals ``g`` = (lam, px, py, eps, C) and locals ``L``
+    (K, 4) = (phi, trx, try, db) per segment; with ``jac`` also d r / d g (N, 2, 5) and
     d r / d L (N, 2, 4)."""
-    lam, px, py, eps = g
+    lam, px, py, eps, C = g
     p = np.array([px, py])
     db_g = L[data.grid_seg, 3]
     dpsi_mid = eps * data.dth_mid - db_g * data.tau_mid
-    inc = np.einsum("nij,nj->ni", _rot(dpsi_mid), data.dp)
+    side = (data.lat_acc[:, None] * data.dp) @ _J.T                 # u omega J dp: sideways per unit C
+    Rmid = _rot(dpsi_mid)
+    inc = np.einsum("nij,nj->ni", Rmid, data.dp + C * side)
     S = _segment_cumsum(inc, data)
     fg = data.fix_grid
     seg = data.fix_seg
@@ -241,10 +261,11 @@ def model(data: PositionData, g: np.ndarray, L: np.ndarray, jac: bool = True):
     Seps = _segment_cumsum(data.dth_mid[:, None] * Jinc, data)     # d c / d eps
     Sdb = _segment_cumsum(-data.tau_mid[:, None] * Jinc, data)        # d c / d db
     JRp = Rp @ _J.T
-    dq = np.empty((len(fg), 2, 4))
+    dq = np.empty((len(fg), 2, NG))
     dq[:, :, 0] = c
     dq[:, :, 1:3] = -Rg
     dq[:, :, 3] = lam * Seps[fg] - JRp * data.dth[fg][:, None]
+    dq[:, :, 4] = lam * _segment_cumsum(np.einsum("nij,nj->ni", Rmid, side), data)[fg]
     dq_db = lam * Sdb[fg] + JRp * data.tau[fg][:, None]
     Jg = np.einsum("nij,njk->nik", Rphi, dq)
     Jl = np.empty((len(fg), 2, 4))
@@ -298,9 +319,11 @@ def loss_weights(z, loss):
     raise ValueError(loss)
 
 
-def _priors(fit_gyro_scale):
-    """Diagonal prior information on the globals (lam, px, py, eps) and the locals (phi, tr, db)."""
-    pg = np.array([0.0, 0.0, 0.0, 1.0 / GYRO_SCALE_PRIOR ** 2 if fit_gyro_scale else 1e12])
+def _priors(fit_gyro_scale, fit_compliance=True):
+    """Diagonal prior information on the globals (lam, px, py, eps, C) and the locals (phi, tr, db)
+    (priors at 0; a global not fitted is held at 0)."""
+    pg = np.array([0.0, 0.0, 0.0, 1.0 / GYRO_SCALE_PRIOR ** 2 if fit_gyro_scale else HELD,
+                   1.0 / COMPLIANCE_PRIOR ** 2 if fit_compliance else HELD])
     pl = np.array([0.0, 0.0, 0.0, 1.0 / BIAS_PRIOR ** 2])
     return pg, pl
 
@@ -345,14 +368,14 @@ def _reduced_system(data, g, L, seg_w, loss, c, pg, pl, g0, per_segment=False, s
 
 
 def solve(data: PositionData, g0, L0, loss="linear", c=1.0, seg_w=None, fit_gyro_scale=True,
-          iterations=100, tol=1e-10):
+          iterations=100, tol=1e-10, fit_compliance=True):
     """Robust Gauss-Newton (IRLS) from (g0, L0), step halving when the robust cost rises.
     ``seg_w`` (K,) segment multiplicities (bootstrap). Converged when the cost falls by less than
     ``tol`` (relative) or the step is below ``STEP_TOL`` (scale 1e-8, lever arm 1e-5 m, gyro scale
     1e-7). Returns (g, L, converged)."""
     seg_w = np.ones(data.n_segments) if seg_w is None else np.asarray(seg_w, float)
-    pg, pl = _priors(fit_gyro_scale)
-    g_prior = np.zeros(4)
+    pg, pl = _priors(fit_gyro_scale, fit_compliance)
+    g_prior = np.zeros(NG)
     g, L = np.array(g0, float), np.array(L0, float)
     cost = _cost(model(data, g, L, jac=False), seg_w, data, loss, c, g, L, pg, pl, g_prior)
     for _ in range(iterations):                          # a loop per Gauss-Newton iteration
@@ -375,15 +398,16 @@ def solve(data: PositionData, g0, L0, loss="linear", c=1.0, seg_w=None, fit_gyro
     return g, L, False
 
 
-def bootstrap_replicates(data: PositionData, g, L, loss, c, n_boot=200, seed=0, fit_gyro_scale=True):
-    """Segment block-bootstrap replicates (n_boot, 4) of the globals: every replicate draws as many
+def bootstrap_replicates(data: PositionData, g, L, loss, c, n_boot=200, seed=0, fit_gyro_scale=True,
+                         fit_compliance=True):
+    """Segment block-bootstrap replicates (n_boot, 5) of the globals: every replicate draws as many
     segments as there are, with replacement, and takes one Newton step of the robust cost (its
     own Hessian, :func:`_reduced_system` ``second_order``) from the solution (g, L), the locals
     re-optimised through the Schur complement. That step equals a full re-solve to < 1 % of the
     spread (``tests/test_calibration_positions.py``), at the cost of one linearisation for all."""
     K = data.n_segments
-    pg, pl = _priors(fit_gyro_scale)
-    Sk, sk, _ = _reduced_system(data, g, L, np.ones(K), loss, c, pg, pl, np.zeros(4), per_segment=True,
+    pg, pl = _priors(fit_gyro_scale, fit_compliance)
+    Sk, sk, _ = _reduced_system(data, g, L, np.ones(K), loss, c, pg, pl, np.zeros(NG), per_segment=True,
                                 second_order=True)
     rng = np.random.default_rng(seed)
     draws = rng.integers(0, K, (n_boot, K))
@@ -405,7 +429,8 @@ class PositionCalibrationResult:
     """Outcome of :func:`calibrate_positions`. ``std``: the reported (honest, see
     :func:`ogfg.calibration.honest_std`) std of m_per_count [m], x, y [m]; the yaw is not
     estimated (held at the initial value). ``gyro_scale``: the fitted gyro scale-factor error
-    (relative, nuisance) and ``gyro_scale_std``."""
+    (relative, nuisance) and ``gyro_scale_std``; ``compliance``: the fitted rear cornering
+    compliance [rad per m/s^2] (nuisance; None when not fitted) and ``compliance_std``."""
     calibration: Calibration
     std: dict
     std_formal: dict
@@ -425,8 +450,10 @@ class PositionCalibrationResult:
     inlier_fraction: float       # fixes within f_scale (robust weight >= 0.5)
     initial: Calibration
     warnings: list = field(default_factory=list)
-    replicates: np.ndarray | None = None       # (n_boot, 4) bootstrap replicates of (lam, x, y, eps)
+    replicates: np.ndarray | None = None       # (n_boot, 5) bootstrap replicates of (lam, x, y, eps, C)
     method: str = "positions"
+    compliance: float | None = None
+    compliance_std: float | None = None
 
     @property
     def antenna_in_wheel(self) -> tuple:
@@ -441,6 +468,7 @@ class PositionCalibrationResult:
                 "inlier_fraction": self.inlier_fraction, "std_method": self.std_method,
                 "std_inflation": self.inflation, "std_formal": self.std_formal,
                 "gyro_scale_error": self.gyro_scale, "gyro_scale_error_std": self.gyro_scale_std,
+                "rear_compliance_rad_per_mps2": self.compliance, "rear_compliance_std": self.compliance_std,
                 "yaw": "not estimated (held at the initial value)", "antenna_in_wheel_m": list(self.antenna_in_wheel),
                 "sequences": list(self.sequences), "per_sequence": self.per_drive,
                 "initial": self.initial.to_dict(), "warnings": list(self.warnings)}
@@ -460,6 +488,9 @@ class PositionCalibrationResult:
                  f"({ax:+.3f}, {ay:+.3f}) m",
                  f"  wheel yaw {np.degrees(yaw):.3f} deg: not observable from positions, held at the initial value",
                  f"  gyro scale error {100 * self.gyro_scale:+.3f} % +- {100 * self.gyro_scale_std:.3f} % (nuisance)",
+                 *([f"  rear cornering compliance {np.degrees(self.compliance):+.3f} deg per m/s^2 (std "
+                    f"{np.degrees(self.compliance_std):.3f}; nuisance: side slip in turns)"]
+                   if self.compliance is not None else []),
                  f"  fix residuals: rms {self.residual_rms:.3f} m, robust sigma {self.residual_sigma:.3f} m per axis   "
                  f"[std: {self.std_method}]"]
         i = self.initial
@@ -489,14 +520,16 @@ def auto_segment_s(drives: list[Drive]) -> float:
 def calibrate_positions(drives: list[Drive], initial: Calibration | None = None, segment_s: float | None = None,
                         loss: str = "cauchy", f_scale: float | None = None, std_method: str = "bootstrap",
                         n_boot: int = 200, seed: int = 0, fit_gyro_scale: bool = True, min_length_m: float = 20.0,
-                        max_fix_rate_hz: float = 10.0) -> PositionCalibrationResult:
+                        max_fix_rate_hz: float = 10.0, fit_compliance: bool = True) -> PositionCalibrationResult:
     """Wheel scale and lever arm from GT positions over one or many drives (module docstring).
 
     ``initial``: OG runs with its m_per_count, its wheel pose starts the lever arm and its yaw is
     held (default: the first drive's m_per_count and yaw, lever arm 0). ``segment_s``: segment
     length [s] (default :func:`auto_segment_s`). ``f_scale`` [m]: robust
     loss scale (default 3 x the robust residual sigma). ``std_method``: 'bootstrap' (segments as
-    blocks, made honest for their number) or 'formal'."""
+    blocks, made honest for their number) or 'formal'. ``fit_compliance``: also fit the rear axle's
+    cornering compliance C (nuisance, bounded to C <= 0 as in :mod:`ogfg.calibration`: without it
+    the side slip in turns, ``C u^2 omega``, looks like a forward lever arm ``C E[u^2]``)."""
     if not drives:
         raise InputError("calibrate: no drives given")
     if loss not in ("linear", "soft_l1", "huber", "cauchy"):
@@ -525,34 +558,42 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
     if K < MIN_SEGMENTS:
         raise InputError(f"calibrate: only {K} usable segment(s) of {segment_s:.0f} s in {', '.join(names)}; need at "
                          f"least {MIN_SEGMENTS} (longer recordings, or a shorter --segment)")
-    g0 = np.array([1.0, init.T_gt_wheel[0], init.T_gt_wheel[1], 0.0])
+    g0 = np.array([1.0, init.T_gt_wheel[0], init.T_gt_wheel[1], 0.0, 0.0])
     L0 = _init_locals(data, g0)
-    g, L, ok = solve(data, g0, L0, "linear", 1.0, fit_gyro_scale=fit_gyro_scale)
-    sigma = robust_sigma(model(data, g, L, jac=False))
-    c = float(f_scale) if f_scale is not None else 3.0 * max(sigma, 1e-3)
-    if loss != "linear":
-        if loss == "cauchy":                     # non-convex: from the convex Huber solution
-            g, L, ok = solve(data, g, L, "huber", c, fit_gyro_scale=fit_gyro_scale)
-        g, L, ok = solve(data, g, L, loss, c, fit_gyro_scale=fit_gyro_scale)
+
+    def fit(fit_c):
+        opts = dict(fit_gyro_scale=fit_gyro_scale, fit_compliance=fit_c)
+        g, L, ok = solve(data, g0, L0, "linear", 1.0, **opts)
+        sigma = robust_sigma(model(data, g, L, jac=False))
+        c = float(f_scale) if f_scale is not None else 3.0 * max(sigma, 1e-3)
+        if loss != "linear":
+            if loss == "cauchy":                     # non-convex: from the convex Huber solution
+                g, L, ok = solve(data, g, L, "huber", c, **opts)
+            g, L, ok = solve(data, g, L, loss, c, **opts)
+        return g, L, ok, sigma, c
+    g, L, ok, sigma, c = fit(fit_compliance)
+    if fit_compliance and g[4] > 0:             # inward: a trade-off with the lever arm, held at the bound
+        fit_compliance = False
+        g, L, ok, sigma, c = fit(False)
     if not ok or not np.all(np.isfinite(g)) or g[0] <= 0:
         raise InputError(f"calibrate: the position fit did not converge on {', '.join(names)}; check the data or --init")
     r = model(data, g, L, jac=False)
     rn = np.linalg.norm(r, axis=1)
-    pg, pl = _priors(fit_gyro_scale)
-    S, _, _ = _reduced_system(data, g, L, np.ones(K), loss, c, pg, pl, np.zeros(4))
+    pg, pl = _priors(fit_gyro_scale, fit_compliance)
+    S, _, _ = _reduced_system(data, g, L, np.ones(K), loss, c, pg, pl, np.zeros(NG))
     w = loss_weights(rn ** 2 / c ** 2, loss)[0]
-    dof = max(r.size - 4 - 4 * K, 1)
+    dof = max(r.size - NG - 4 * K, 1)
     s2 = float(np.sum(w * rn ** 2) / dof)
     cov_f = np.linalg.inv(S) * s2
     sd_f = np.sqrt(np.diag(cov_f))
     lam = g[0]
     m = lam * init.m_per_count
-    conv = np.array([init.m_per_count, 1.0, 1.0, 1.0])
+    conv = np.array([init.m_per_count, 1.0, 1.0, 1.0, 1.0])
     std_formal = dict(zip(("m_per_count", "x", "y"), (float(v) for v in (sd_f * conv)[:3])))
     reps = None
     if std_method == "bootstrap":
-        reps, _ = bootstrap_replicates(data, g, L, loss, c, n_boot, seed, fit_gyro_scale)
-        Sk, sk, _ = _reduced_system(data, g, L, np.ones(K), loss, c, pg, pl, np.zeros(4), per_segment=True)
+        reps, _ = bootstrap_replicates(data, g, L, loss, c, n_boot, seed, fit_gyro_scale, fit_compliance)
+        Sk, sk, _ = _reduced_system(data, g, L, np.ones(K), loss, c, pg, pl, np.zeros(NG), per_segment=True)
         sd, k = honest_std(reps, K, block_variance_shares(Sk))               # segments' information
         method = (f"segment block bootstrap ({n_boot} one-step replicates, {K} segments; small-sample factors "
                   f"{k[:3].min():.2f}-{k[:3].max():.2f}, see ogfg.calibration.honest_std)")
@@ -560,7 +601,7 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
             warnings.append(f"only {K} segments: the std rests on few independent blocks (inflated "
                             f"x{k[:3].min():.2f}-{k[:3].max():.2f})")
     else:
-        sd, k = sd_f, np.ones(4)
+        sd, k = sd_f, np.ones(NG)
         method = "formal (ignores time-correlated GT errors)"
     std = dict(zip(("m_per_count", "x", "y"), (float(v) for v in (sd * conv)[:3])))
     cal = Calibration(m, (float(g[1]), float(g[2]), init.T_gt_wheel[2]), init.T_gt_radar, std=std,
@@ -569,5 +610,7 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                             f"held (not observable); std: {method}")
     return PositionCalibrationResult(cal, std, std_formal, float(g[3]), float(sd[3]), float(np.sqrt(np.mean(r ** 2))),
                                      sigma, c, loss, float(segment_s), K, len(r), names, info, method,
-                                     dict(zip(("m_per_count", "x", "y", "gyro_scale"), (float(v) for v in k))),
-                                     float(np.mean(rn < c)), init, warnings, reps)
+                                     dict(zip(("m_per_count", "x", "y", "gyro_scale", "compliance"), (float(v) for v in k))),
+                                     float(np.mean(rn < c)), init, warnings, reps,
+                                     compliance=float(g[4]) if fit_compliance else None,
+                                     compliance_std=float(sd[4]) if fit_compliance else None)

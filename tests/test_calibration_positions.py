@@ -81,8 +81,9 @@ def test_recovers_scale_and_lever_arm_within_two_sigma(drives):
         assert abs(z["scale"]) < 2 and abs(z["lever_fwd"]) < 2 and abs(z["lever_lat"]) < 2, z
         assert r.residual_sigma == pytest.approx(sigma, rel=0.15)          # the fixes' noise level, found
         assert r.f_scale == pytest.approx(3 * r.residual_sigma)
-        # 7 km of 1 Hz fixes pin the scale to a few 0.01 % (per metre of noise) and the lever arm to cm
-        assert z["scale_std_percent"] < 0.03 + 0.02 * sigma and z["lever_std_cm"] < 10 + 5 * sigma
+        # 7 km of 1 Hz fixes pin the scale to a few 0.01 % (per metre of noise) and the lever arm to
+        # 1-2 dm (the cornering compliance, fitted as a nuisance, trades with the forward lever arm)
+        assert z["scale_std_percent"] < 0.03 + 0.02 * sigma and z["lever_std_cm"] < 15 + 5 * sigma
         assert abs(r.gyro_scale) < 2.5 * r.gyro_scale_std + 1e-4          # the simulated gyro has no scale error
         assert r.calibration.T_gt_wheel[2] == truth.T_gt_wheel[2]          # the yaw is held, not estimated
         assert all(1.1 < r.inflation[k] < 2.0 for k in ("m_per_count", "x", "y")) and r.std["m_per_count"] > 0
@@ -109,6 +110,25 @@ def test_noise_free_positions_give_the_truth():
     assert r.std_method.startswith("formal")
 
 
+def test_cornering_compliance_is_not_taken_for_a_forward_lever_arm():
+    """A rear axle that slides out of turns (0.45 deg per m/s^2) moves the wheel sideways by
+    C u^2 omega, which a rigid model can only explain by a forward lever arm C E[u^2]: fitted as a
+    nuisance (default) the lever arm stays within cm of the truth on noise-free fixes."""
+    from ogfg.sim.vehicle import VehicleParams
+    res = simulate("nominal", "suburbs", 5, duration_s=600, vehicle=VehicleParams(rear_compliance=np.radians(0.45)))
+    truth = res.truth.calib
+    d = position_only(res, 0.0, 5.0)
+    fitted = calibrate_positions([d], initial=_start(truth), std_method="formal")
+    rigid = calibrate_positions([d], initial=_start(truth), std_method="formal", fit_compliance=False)
+    zf, zr = errors_over_std(fitted, truth), errors_over_std(rigid, truth)
+    print(f"\ncompliance fitted: lever {zf['lever_cm']:.1f} cm, C {np.degrees(fitted.compliance):+.3f} deg per m/s^2; "
+          f"rigid: lever {zr['lever_cm']:.1f} cm")
+    assert zf["lever_cm"] < 4.0 and zr["lever_cm"] > 15.0
+    assert -0.55 < np.degrees(fitted.compliance) < -0.3 and rigid.compliance is None
+    assert fitted.residual_rms < 0.5 * rigid.residual_rms
+    assert "cornering compliance" in fitted.summary()
+
+
 def test_robust_loss_ignores_gnss_outliers(drives):
     res, d, _ = drives[1]
     truth = res.truth.calib
@@ -131,11 +151,12 @@ def test_robust_loss_ignores_gnss_outliers(drives):
 def test_model_jacobian_matches_finite_differences(drives):
     _, d, _ = drives[0]
     data, _, _ = CP.position_data([d], BOREAS_M_PER_COUNT, d.calib.T_gt_wheel[2], 60.0)
-    g = np.array([1.001, -0.8, -0.4, 2e-3])
+    g = np.array([1.001, -0.8, -0.4, 2e-3, -6e-3])
     L = CP._init_locals(data, g)
     L[:, 3] = 3e-4
     r, Jg, Jl = CP.model(data, g, L)
-    for i, h in enumerate((1e-7, 1e-6, 1e-6, 1e-7)):
+    assert np.any(np.abs(Jg[:, :, 4]) > 1.0)               # the compliance moves the fixes (m per rad/(m/s^2))
+    for i, h in enumerate((1e-7, 1e-6, 1e-6, 1e-7, 1e-7)):
         gp = g.copy()
         gp[i] += h
         num = (CP.model(data, gp, L, jac=False) - r) / h
@@ -153,7 +174,8 @@ def test_one_step_bootstrap_equals_full_refits(drives):
     res, d, _ = drives[1]
     r = calibrate_positions([d], initial=_start(res.truth.calib), n_boot=6, seed=3)
     data, _, _ = CP.position_data([d], BOREAS_M_PER_COUNT, d.calib.T_gt_wheel[2], r.segment_s)
-    g = np.array([r.calibration.m_per_count / BOREAS_M_PER_COUNT, *r.calibration.T_gt_wheel[:2], r.gyro_scale])
+    g = np.array([r.calibration.m_per_count / BOREAS_M_PER_COUNT, *r.calibration.T_gt_wheel[:2], r.gyro_scale,
+                  r.compliance or 0.0])
     L = CP._init_locals(data, g)
     g, L, _ = CP.solve(data, g, L, "cauchy", r.f_scale)
     reps, M = CP.bootstrap_replicates(data, g, L, "cauchy", r.f_scale, n_boot=6, seed=3)

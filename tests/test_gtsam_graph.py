@@ -240,4 +240,7 @@ def test_marginals_with_a_loop_closure_come_from_gtsam(short_drive):
     empty = gtsam.NonlinearFactorGraph()
     empty.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*a.state.X[0]), gtsam.noiseModel.Isotropic.Sigma(3, 1e6)))
     p = Problem(m.problem.layout, m.problem.groups, ExtraFactors(empty, m.problem.layout, None))
-    assert np.allclose(p.marginal_blocks(a.state), a.covariances, rtol=1e-6, atol=1e-15)
+    got, want = p.marginal_blocks(a.state), a.covariances
+    sd = np.sqrt(np.einsum("kii->ki", want))
+    # to 1e-6 of the entry's scale sqrt(C_ii C_jj) (small cross terms differ by rounding from machine to machine)
+    assert np.all(np.abs(got - want) <= 1e-6 * sd[:, :, None] * sd[:, None, :] + 1e-15)

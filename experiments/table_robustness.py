@@ -72,7 +72,7 @@ def og_true_bias(drive, truth, og):
     t0 = ts[0]
     bias = np.interp((steps.stamps - t0).astype(float), (ts - t0).astype(float), b_yaw)
     dtheta = steps.dtheta_raw - 0.5 * (bias[:-1] + bias[1:]) * steps.dt
-    return Trajectory(steps.stamps, se2.accumulate_arc(steps.d, dtheta), frame="wheel", world="odom")
+    return Trajectory(steps.stamps, se2.accumulate_arc(steps.d, dtheta, lateral=steps.lateral), frame="wheel", world="odom")
 
 
 def run_one(name, route, seed, duration):

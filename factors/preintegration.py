@@ -2,8 +2,13 @@
 
 Raw step k (on OG's merged time line) with per-step bias linearisation point ``b_lin_k``::
 
-    xi_k(b) = [d_k, 0, dtheta_raw_k - b_k dt_k]        (d [m], dtheta_raw [rad], dt [s], b [rad/s])
+    xi_k(b) = [d_k, l_k, dtheta_raw_k - b_k dt_k]      (d [m], dtheta_raw [rad], dt [s], b [rad/s])
     E_k     = se2.exp(xi_k)                             (the paper's arc model, == gtsam.Pose2.Expmap)
+
+``l_k`` [m] is an optional known sideways displacement of the wheel (0 by default: the paper's
+model; the cornering compliance's ``C u omega d``, ``ogfg.og.OdometrySteps.lateral``). It is an
+input evaluated at the linearisation bias: its own dependence on the bias and the slip
+(``C u`` per rad/s: ~5e-2 m/s per rad/s at 10 m/s) is left out of ``J_b`` / ``J_slip``.
 
 Keyframe interval i holds the steps ``kf_index[i] <= k < kf_index[i+1]``; its preintegrated
 measurement is the product ``dT_i = E_s * ... * E_{e-1}``, computed with the same cumulative sums as
@@ -231,12 +236,12 @@ def _interval_products(E, starts, lengths):
     return C
 
 
-def _preintegrate_core(d, dtheta_raw, dt, b_step, kf_index, noise: StepNoise):
+def _preintegrate_core(d, dtheta_raw, dt, b_step, kf_index, noise: StepNoise, lateral=None):
     """Vectorised preintegration; returns (dT, cov, J_b, J_slip, b_ref, duration, distance)."""
     s0, s1 = int(kf_index[0]), int(kf_index[-1])
     sl = slice(s0, s1)
     d_, dt_, b_ = d[sl], dt[sl], b_step[sl]
-    xi = np.column_stack([d_, np.zeros(len(d_)), dtheta_raw[sl] - b_ * dt_])
+    xi = np.column_stack([d_, np.zeros(len(d_)) if lateral is None else lateral[sl], dtheta_raw[sl] - b_ * dt_])
     E = se2.exp(xi)
     starts = (kf_index[:-1] - s0).astype(np.int64)
     lengths = np.diff(kf_index).astype(np.int64)
@@ -285,13 +290,14 @@ def _preintegrate_core(d, dtheta_raw, dt, b_step, kf_index, noise: StepNoise):
     return dT, cov, J_b, J_slip, b_ref, duration, distance
 
 
-def preintegrate(d, dtheta_raw, dt, b_lin, kf_index, noise: StepNoise | None = None) -> Preintegrated:
+def preintegrate(d, dtheta_raw, dt, b_lin, kf_index, noise: StepNoise | None = None, lateral=None) -> Preintegrated:
     """Preintegrate raw OG steps over keyframe intervals (see module docstring).
 
     ``d`` (N,) m, ``dtheta_raw`` (N,) rad (gyro trapezoid without bias), ``dt`` (N,) s;
     ``b_lin`` bias linearisation point [rad/s]: scalar, (N,) per step, or (N+1,) per stamp (OG's
     ``OdometrySteps.bias``; then step k uses the trapezoid mean ``(b_k + b_{k+1}) / 2``, exactly as OG).
-    ``kf_index`` (K+1,) strictly increasing step indices in [0, N]; ``noise`` a :class:`StepNoise`.
+    ``kf_index`` (K+1,) strictly increasing step indices in [0, N]; ``noise`` a :class:`StepNoise`;
+    ``lateral`` (N,) m or None: the known sideways step ``l_k`` (module docstring).
     """
     d = np.asarray(d, dtype=float)
     dtheta_raw = np.asarray(dtheta_raw, dtype=float)
@@ -302,6 +308,10 @@ def preintegrate(d, dtheta_raw, dt, b_lin, kf_index, noise: StepNoise | None = N
                          f"{d.shape}, {dtheta_raw.shape}, {dt.shape}")
     if not (np.all(np.isfinite(d)) and np.all(np.isfinite(dtheta_raw)) and np.all(np.isfinite(dt))):
         raise ValueError("preintegrate: non-finite values in d, dtheta_raw or dt")
+    if lateral is not None:
+        lateral = np.asarray(lateral, dtype=float)
+        if lateral.shape != (n,) or not np.all(np.isfinite(lateral)):
+            raise ValueError(f"preintegrate: lateral must be finite, of shape ({n},); got {lateral.shape}")
     if np.any(dt < 0):
         raise ValueError(f"preintegrate: negative dt at step {int(np.flatnonzero(dt < 0)[0])}")
     kf = np.asarray(kf_index, dtype=np.int64)
@@ -317,5 +327,5 @@ def preintegrate(d, dtheta_raw, dt, b_lin, kf_index, noise: StepNoise | None = N
     b_step = _as_step_bias(b_lin, n)
     if not np.all(np.isfinite(b_step)):
         raise ValueError("preintegrate: non-finite bias linearisation point")
-    dT, cov, J_b, J_slip, b_ref, duration, distance = _preintegrate_core(d, dtheta_raw, dt, b_step, kf, noise)
+    dT, cov, J_b, J_slip, b_ref, duration, distance = _preintegrate_core(d, dtheta_raw, dt, b_step, kf, noise, lateral)
     return Preintegrated(kf, dT, cov, J_b, J_slip, b_ref, duration, distance, b_step, noise)

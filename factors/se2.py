@@ -105,12 +105,13 @@ def accumulate_exp(xi, start=(0.0, 0.0, 0.0)):
     return accumulate(exp(xi), start)
 
 
-def accumulate_arc(d, dtheta, start=(0.0, 0.0, 0.0)):
-    """``start * Exp([d_0, 0, dth_0]) * Exp([d_1, 0, dth_1]) ...`` in chord form (fast path for OG).
+def accumulate_arc(d, dtheta, start=(0.0, 0.0, 0.0), lateral=None):
+    """``start * Exp([d_0, l_0, dth_0]) * Exp([d_1, l_1, dth_1]) ...`` in chord form (fast path for OG;
+    ``lateral`` l [m] defaults to 0: the paper's arc model).
 
-    The arc-model step moves the chord ``d * sinc(dth / 2)`` along the mid-step heading
-    ``theta_k + dth / 2``; one sin/cos pair per step instead of two. Equal to
-    :func:`accumulate_exp` with zero lateral components to rounding error (tested).
+    The step moves ``sinc(dth / 2) [d, l]`` rotated to the mid-step heading ``theta_k + dth / 2``
+    (``V(dth) = sinc(dth / 2) R(dth / 2)``); one sin/cos pair per step instead of two. Equal to
+    :func:`accumulate_exp` to rounding error (tested).
     """
     d = np.asarray(d, dtype=float)
     dth = np.asarray(dtheta, dtype=float)
@@ -123,15 +124,22 @@ def accumulate_arc(d, dtheta, start=(0.0, 0.0, 0.0)):
     h2 = half * half
     if len(half) and float(np.max(h2)) < 2.5e-3:
         # |dth/2| < 0.05 rad (every OG step at >= 100 Hz): the series is exact to < 4e-13 relative
-        chord = d * (1.0 - h2 * (1.0 / 6.0 - h2 / 120.0))
+        f = 1.0 - h2 * (1.0 / 6.0 - h2 / 120.0)
     else:
         small = np.abs(half) < _SMALL
-        chord = d * np.where(small, 1.0 - h2 / 6.0, np.sin(half) / np.where(small, 1.0, half))
+        f = np.where(small, 1.0 - h2 / 6.0, np.sin(half) / np.where(small, 1.0, half))
     mid = theta[:-1] + half
+    c, s = np.cos(mid), np.sin(mid)
     out = np.empty((len(d) + 1, 3))
     out[0, :2] = start[:2]
-    np.cumsum(chord * np.cos(mid), out=out[1:, 0])
-    np.cumsum(chord * np.sin(mid), out=out[1:, 1])
+    fwd = d * f
+    if lateral is None:
+        np.cumsum(fwd * c, out=out[1:, 0])
+        np.cumsum(fwd * s, out=out[1:, 1])
+    else:
+        side = np.asarray(lateral, dtype=float) * f
+        np.cumsum(fwd * c - side * s, out=out[1:, 0])
+        np.cumsum(fwd * s + side * c, out=out[1:, 1])
     out[1:, :2] += start[:2]
     out[:, 2] = wrap(theta)
     return out

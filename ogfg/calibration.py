@@ -780,7 +780,8 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
     lever = (f"3-D lever arm (wheel z {', '.join(f'{z:+.2f}' for z in zs)} m)" if zs else "planar lever arm")
     cal = Calibration(m, (px, py, yaw), radar, std={k: std[k] for k in PARAM_NAMES[:4]},
                       notes=f"ogfg calibrate: {len(drives)} drive(s) ({', '.join(names)}), {len(s)} windows of "
-                            f"{window_s} s, loss {loss}, {lever}, residual rms {rms:.4f} m/s, std: {method}")
+                            f"{window_s} s, loss {loss}, {lever}, residual rms {rms:.4f} m/s, std: {method}",
+                      rear_compliance=float(sol.x[4]) if fit_compliance else 0.0)
     return CalibrationResult(cal, std, rms, float(np.sqrt(np.mean(lat ** 2))), len(s), float(sol.cost),
                              std_formal, method, loss, f_scale, window_s, min_speed, names, per_drive, offsets,
                              inl, init, warnings, lever_sign, inflation,

@@ -549,7 +549,9 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
     d0 = drives[0].calib
     init = initial or Calibration(d0.m_per_count, (0.0, 0.0, d0.T_gt_wheel[2]), d0.T_gt_radar,
                                   notes="the recording's m_per_count and wheel yaw, lever arm 0")
-    runs = [dataclasses.replace(d, calib=dataclasses.replace(d.calib, m_per_count=init.m_per_count)) for d in drives]
+    # OG with the initial scale and rigid tyres: the model adds the compliance C itself
+    runs = [dataclasses.replace(d, calib=dataclasses.replace(d.calib, m_per_count=init.m_per_count, rear_compliance=0.0))
+            for d in drives]
     ogs = [run_og(d) for d in runs]                           # a loop per drive
     data, info, warnings = position_data(runs, init.m_per_count, init.T_gt_wheel[2], segment_s, min_length_m,
                                          max_fix_rate_hz, ogs)
@@ -607,7 +609,8 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
     cal = Calibration(m, (float(g[1]), float(g[2]), init.T_gt_wheel[2]), init.T_gt_radar, std=std,
                       notes=f"ogfg calibrate (GT positions): {len(drives)} recording(s) ({', '.join(names)}), {K} "
                             f"segments of ~{segment_s:.0f} s, loss {loss}, fix residual sigma {sigma:.3f} m; wheel yaw "
-                            f"held (not observable); std: {method}")
+                            f"held (not observable); std: {method}",
+                      rear_compliance=float(g[4]) if fit_compliance else 0.0)
     return PositionCalibrationResult(cal, std, std_formal, float(g[3]), float(sd[3]), float(np.sqrt(np.mean(r ** 2))),
                                      sigma, c, loss, float(segment_s), K, len(r), names, info, method,
                                      dict(zip(("m_per_count", "x", "y", "gyro_scale", "compliance"), (float(v) for v in k))),

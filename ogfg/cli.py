@@ -181,7 +181,9 @@ def _sources(drive, extra: dict | None = None) -> dict:
                                  f"y {c.T_gt_wheel[1]:+.4f} m, yaw {np.degrees(c.T_gt_wheel[2]):+.3f} deg"
                                  + ("" if c.T_gt_radar is None else
                                     f"; radar x {c.T_gt_radar[0]:+.4f} m, y {c.T_gt_radar[1]:+.4f} m, "
-                                    f"yaw {np.degrees(c.T_gt_radar[2]):+.3f} deg"))
+                                    f"yaw {np.degrees(c.T_gt_radar[2]):+.3f} deg")
+                                 + (f"; rear cornering compliance {np.degrees(c.rear_compliance):+.3f} deg per m/s^2 "
+                                    "(side slip in turns)" if c.rear_compliance else "; rigid tyres"))
     return src
 
 

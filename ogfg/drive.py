@@ -10,6 +10,11 @@ Frames and units (see also the README's "Conventions" section):
 * ``Calibration.T_gt_wheel`` is the planar pose ``[x, y, yaw]`` of the wheel frame in the GT frame
   (metres, radians). ``Calibration.T_gt_radar`` is the planar pose of the radar frame's z-up twin
   (x forward, y left, z up; the real Boreas radar frame is x forward, y right, z down).
+* ``Calibration.rear_compliance`` C [rad per m/s^2] (default 0: rigid tyres, the paper's model): the
+  side-slip angle of OG's (rear) wheel per m/s^2 of lateral acceleration. In a turn the wheel then
+  moves sideways at ``C u^2 omega`` (u its speed, omega the yaw rate; C < 0: out of the turn), which
+  OG and the preintegration add to every step as the lateral displacement ``C u omega d``
+  (``OdometrySteps.lateral``). ``ogfg calibrate`` fits it (both methods); with C = 0 OG is the paper's.
 * Encoder counts are cumulative and already unwrapped (no roll-over), int64;
   ``m_per_count`` converts them to metres travelled by the wheel (forward positive). Readers of
   other wheel measurements (wheel angle, wheel speed, odometry twist) express them as counts of a
@@ -190,8 +195,14 @@ class Calibration:
     std: dict = field(default_factory=dict)
     notes: str = ""
     wheels: dict = field(default_factory=dict)
+    rear_compliance: float = 0.0      # rad per m/s^2 (module docstring); 0: rigid tyres
 
     def __post_init__(self):
+        self.rear_compliance = float(self.rear_compliance)
+        if not (np.isfinite(self.rear_compliance) and abs(self.rear_compliance) < np.radians(5.0)):
+            raise ValueError(f"Calibration: rear_compliance = {self.rear_compliance} rad per m/s^2 is not a "
+                             "tyre's side-slip gradient (expected |C| < 0.087, i.e. 5 deg per m/s^2; cars: "
+                             "0.002-0.009)")
         self.m_per_count = float(self.m_per_count)
         if not np.isfinite(self.m_per_count) or self.m_per_count <= 0:
             raise ValueError(f"Calibration: m_per_count must be positive, got {self.m_per_count}")
@@ -209,6 +220,8 @@ class Calibration:
             d["radar"] = dict(zip(("x", "y", "yaw"), self.T_gt_radar))
         if self.wheels:
             d["wheels"] = {k: w.to_dict() for k, w in self.wheels.items()}
+        if self.rear_compliance:
+            d["rear_compliance"] = self.rear_compliance
         if self.std:
             d["std"] = self.std
         if self.notes:
@@ -243,8 +256,16 @@ class Calibration:
                              f"(expected {low:.3g} .. 1; Boreas is ~5.2e-4; ROS-bag wheel angle / speed "
                              "counts are 1e-6 rad or m, so ~1e-7 .. 1e-6 there"
                              + ("; the mean of several wheels 1/(256 N) of that" if wheels else "") + ")")
-        return cls(mpc, pose("wheel"), pose("radar") if "radar" in d else None,
-                   dict(d.get("std", {})), str(d.get("notes", "")), wheels)
+        try:
+            comp = float(d.get("rear_compliance", 0.0))
+        except (TypeError, ValueError):
+            raise ValueError(f"{source}: rear_compliance is not a number (rad per m/s^2): "
+                             f"{d['rear_compliance']!r}") from None
+        try:
+            return cls(mpc, pose("wheel"), pose("radar") if "radar" in d else None,
+                       dict(d.get("std", {})), str(d.get("notes", "")), wheels, comp)
+        except ValueError as e:
+            raise ValueError(f"{source}: {e}") from None
 
     def save(self, path) -> Path:
         path = Path(path)

@@ -6,8 +6,11 @@ cumulative encoder count and the gyro rate are linearly interpolated, so
 * ``d_k  = m_per_count * (c(t_{k+1}) - c(t_k))`` (the wheel's travelled distance, metres);
 * ``dtheta_k = 1/2 (w_k - b_k + w_{k+1} - b_{k+1}) (t_{k+1} - t_k)``: the trapezoid of the gyro,
   which on this time line is the exact integral of the piecewise-linear gyro signal;
-* ``X_{k+1} = X_k * Exp([d_k, 0, dtheta_k])``: the paper's arc model
-  ``p_{k+1} = p_k + R(theta_k) d_k/dtheta_k [sin dtheta_k, 1 - cos dtheta_k]``.
+* ``X_{k+1} = X_k * Exp([d_k, l_k, dtheta_k])``: the paper's arc model
+  ``p_{k+1} = p_k + R(theta_k) d_k/dtheta_k [sin dtheta_k, 1 - cos dtheta_k]`` for ``l_k = 0``;
+  with a calibrated rear cornering compliance C (``Calibration.rear_compliance``, rad per m/s^2;
+  default 0) the wheel also slides sideways by ``l_k = C u_k omega_k d_k`` (``u_k = d_k / dt_k``,
+  ``omega_k = dtheta_k / dt_k``; :attr:`OdometrySteps.lateral`): non-rigid tyres in turns.
 
 The pose is the **wheel frame** (x along the rolling direction) in an odometry frame equal to the
 wheel frame at the first stamp. Gyro bias ``b``: initialised from the mean gyro over the first
@@ -69,11 +72,21 @@ class OdometrySteps:
     warnings: list = field(default_factory=list)
     standstill: Standstill | None = None
     alignment: ImuAlignment | None = None
+    compliance: float = 0.0        # rear cornering compliance C [rad per m/s^2] (Calibration.rear_compliance)
 
     @property
     def dtheta(self) -> np.ndarray:
         """Bias-corrected yaw increments (trapezoid of w - b)."""
         return self.dtheta_raw - 0.5 * (self.bias[:-1] + self.bias[1:]) * self.dt
+
+    @property
+    def lateral(self) -> np.ndarray | None:
+        """(K,) m: the wheel's sideways displacement per step from the cornering compliance,
+        ``C u omega d = C d^2 dtheta / dt^2`` (at OG's bias); None for rigid tyres (C = 0)."""
+        if not self.compliance:
+            return None
+        dt = np.where(self.dt > 0, self.dt, 1.0)
+        return np.where(self.dt > 0, self.compliance * self.d * self.d * self.dtheta / (dt * dt), 0.0)
 
     def __len__(self):
         return len(self.d)
@@ -186,14 +199,14 @@ def merged_steps(drive: Drive, params: BiasParams | None = None) -> OdometryStep
     w, bias, still = (np.interp(tf, tg, f) for f in (al.yaw_rate, bias_g, still_g.mask.astype(float)))
     dt = np.diff(st) * 1e-9
     return OdometrySteps(st, drive.calib.m_per_count * np.diff(c), 0.5 * (w[:-1] + w[1:]) * dt,
-                         dt, bias, still > 0.5, warnings, still_g, al)
+                         dt, bias, still > 0.5, warnings, still_g, al, drive.calib.rear_compliance)
 
 
 def run_og(drive: Drive, params: BiasParams | None = None) -> OGResult:
     """OG dead reckoning of the wheel frame (see module docstring)."""
     params = params or BiasParams()
     steps = merged_steps(drive, params)
-    poses = se2.accumulate_arc(steps.d, steps.dtheta)
+    poses = se2.accumulate_arc(steps.d, steps.dtheta, lateral=steps.lateral)
     traj = Trajectory(steps.stamps, poses, frame="wheel", world="odom",
                       meta={"sequence": drive.sequence, "estimator": "og"})
     return OGResult(traj, steps, list(steps.warnings))

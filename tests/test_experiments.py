@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -159,3 +160,23 @@ def test_calibration_wheels_quick(tmp_path):
         assert num(r["GT: worst scale err [%]"]) <= 0.05 and num(r["GT: worst track err [%]"]) <= 1.0
         assert num(r["no GT: worst ratio err [%]"]) <= 0.05 and num(r["no GT: worst track/scale err [%]"]) <= 1.0
         assert num(r["no GT, plain LSQ: worst track err [%]"]) > 5.0      # the slip pulls plain least squares
+
+
+@pytest.mark.skipif(not (ROOT.parent / "shared" / "data" / "boreas" / "boreas-2021-09-02-11-42" / "applanix"
+                         / "lidar_poses.csv").is_file(), reason="needs the real Boreas sequence in ../shared")
+def test_compliance_real_finds_the_real_cars_side_slip_and_the_simulated_one(tmp_path):
+    """The real Boreas car's rear wheel slides out of turns (real GT alone, no encoder needed); the same
+    estimator returns the simulator's known compliance on the replay of the same route."""
+    out = run_script("compliance_real", "--seeds", 1, "--out", tmp_path)
+    assert "real Boreas car" in out and (tmp_path / "compliance_real.md").is_file()
+    mod = load_module("compliance_real")
+    from ogfg.drive import Calibration
+    from ogfg.readers.boreas import read_boreas_gt
+    from ogfg.sim import simulate
+    real = mod.lateral_regression(read_boreas_gt(mod.REAL, "lidar")[0], Calibration(), n_boot=100)
+    C, sd = real["C [deg per m/s^2]"], real["std [deg per m/s^2]"]
+    assert -0.6 < C < -0.1 and abs(C) > 4 * sd, real          # measured: -0.226 +- 0.033 deg per m/s^2
+    res = simulate("nominal", f"boreas:{mod.REAL}", 1, preset="realistic")
+    sim = mod.lateral_regression(res.drive.gt, res.truth.calib, n_boot=100)
+    true_c = np.degrees(res.meta["true_rear_compliance"])
+    assert abs(sim["C [deg per m/s^2]"] - true_c) < 3 * sim["std [deg per m/s^2]"] + 0.02, (sim, true_c)

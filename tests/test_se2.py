@@ -58,6 +58,15 @@ def test_accumulate_variants_equal_sequential_gtsam_product():
     assert np.allclose(a[-1], _p(P), atol=1e-9)
     assert np.abs(a[:, :2] - b[:, :2]).max() < 1e-10
     assert np.abs(se2.wrap(a[:, 2] - b[:, 2])).max() < 1e-12
+    # with a lateral component (the compliance's side slip), also in the large-angle branch
+    for scale in (1.0, 30.0):
+        lat = rng.normal(0, 0.01, n)
+        P = gtsam.Pose2(*start)
+        for k in range(0, n, 10):
+            P = P.compose(gtsam.Pose2.Expmap(np.array([d[k], lat[k], scale * dth[k]])))
+        c = se2.accumulate_arc(d[::10], scale * dth[::10], start, lateral=lat[::10])
+        assert np.allclose(c[-1, :2], _p(P)[:2], atol=1e-9) and abs(se2.wrap(c[-1, 2] - _p(P)[2])) < 1e-12
+        assert np.abs(c - se2.accumulate_exp(np.column_stack([d, lat, scale * dth])[::10], start))[:, :2].max() < 1e-10
 
 
 def test_matrix_round_trip():

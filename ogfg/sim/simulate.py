@@ -464,6 +464,7 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
             "duration_s": float(rt.duration_s), "length_m": float(ps.sigma[-1]),
             "gt_length_m": float(gt_dist[-1]), "route_meta": _plain(rt.meta), "flat": cfg.flat,
             "n_episodes": len(slip.episodes), "true_calibration": calib.to_dict(),
+            "true_rear_compliance": -float(cfg.vehicle.rear_compliance),   # the estimators' C (VehicleParams)
             "start_count": int(counts[0]), "enu_origin": list(origin), "t0_ns": int(stamps[0]),
             "imu": imu_meta, "encoder": {"time_offset_s": float(cfg.encoder.time_offset_s),
                                          "tyre_growth": float(cfg.encoder.tyre_growth)},

@@ -193,12 +193,12 @@ def dense_trajectory(model: Model, state: State) -> Trajectory:
     owner = np.repeat(np.arange(K), np.diff(kf))
     b_step = pre.b_lin[s0:s1] + (state.B[owner] - pre.b_ref[owner])
     d = st.d[s0:s1].copy()
-    lat = np.zeros_like(d)
+    lat = np.zeros_like(d) if st.lateral is None else st.lateral[s0:s1].copy()   # the compliance's side steps
     dt = st.dt[s0:s1]
     if "U" in model.problem.layout.offset:
         u = slip_velocity(state, "W" in model.problem.layout.offset)
         d -= u[owner, 0] * dt
-        lat = u[owner, 1] * dt
+        lat += u[owner, 1] * dt
     xi = np.column_stack([d, lat, st.dtheta_raw[s0:s1] - b_step * dt])
     G = se2.accumulate_exp(xi)                              # global product (one chain)
     T_gw = model.T_gw

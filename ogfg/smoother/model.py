@@ -295,7 +295,7 @@ def build_model(drive: Drive, steps: OdometrySteps, options: SmootherOptions | N
     quant = opt.sigma_quant if opt.sigma_quant is not None else drive.calib.m_per_count / np.sqrt(12.0)
     noise = P.StepNoise(sigma_dist=opt.sigma_dist, sigma_lat=opt.sigma_lat, sigma_quant=quant,
                         sigma_gyro=opt.sigma_gyro)
-    pre = P.preintegrate(steps.d, steps.dtheta_raw, steps.dt, steps.bias, kf, noise=noise)
+    pre = P.preintegrate(steps.d, steps.dtheta_raw, steps.dt, steps.bias, kf, noise=noise, lateral=steps.lateral)
     K = len(pre)
     stamps = steps.stamps[kf]
     T_wg = se2.inverse(np.asarray(drive.calib.T_gt_wheel, float))
@@ -440,14 +440,18 @@ def _accel_groups(c: _Ctx):
                           None, opt))
         out.append(_group("accel_bias_prior", 2, [0], partial(_prior_fn, block="A"),
                           _diag_sqrt_info(1, [opt.sigma_accel_bias0] * 2), None, opt, target=np.zeros((1, 2))))
-    # non-holonomic: lateral velocity of the wheel point (= the slip state U_lat when there is one)
+    # non-holonomic: lateral velocity of the wheel point (= the slip state U_lat when there is one),
+    # beyond the cornering compliance's C u^2 omega (the interval's mean of OdometrySteps.lateral)
     if opt.nhc:
         yaw_rate = steps.alignment.yaw_rate if steps.alignment is not None else drive.imu.yaw_rate
         w_kf = np.interp((c.stamps - drive.imu.stamps[0]).astype(float),
                          (drive.imu.stamps - drive.imu.stamps[0]).astype(float), yaw_rate)
+        lat = steps.lateral
+        comp = (np.zeros(c.K) if lat is None else
+                np.add.reduceat(lat[c.kf[0]:c.kf[-1]], c.kf[:-1] - c.kf[0]) / np.maximum(pre.duration, 1e-9))
         out.append(_group("nhc", 1, c.idx, partial(_nhc_fn, T_gw=c.T_gw, use_U=c.use_U),
                           np.full((c.K, 1, 1), 1.0 / opt.sigma_nhc), None if c.use_U else c.robust, opt,
-                          omega=w_kf[:-1]))
+                          omega=w_kf[:-1], compliance_mps=comp))
     if opt.zupt and c.still.any():
         si = np.flatnonzero(c.still)
         zk = np.unique(np.concatenate([si, si + 1]))
@@ -542,7 +546,7 @@ def _nhc_fn(s: State, kf, D, jac, T_gw, use_U):
     px, py, yw = T_gw
     lat = np.array([-np.sin(yw), np.cos(yw)])         # the wheel's lateral axis in the GT frame
     lev = np.array([-py, px]) @ lat                   # (omega x p) . lat = omega * lev
-    r = (s.V[kf] @ lat + (D["omega"] - s.B[kf]) * lev)[:, None]
+    r = (s.V[kf] @ lat + (D["omega"] - s.B[kf]) * lev - D["compliance_mps"])[:, None]
     if use_U:
         r = r - s.U[kf, 1:2]
     if not jac:

@@ -127,6 +127,11 @@ def bench_og(hours: float, profile: bool):
     print(f"  run_og best of 3: {dt * 1e3:.1f} ms -> {n / dt / 1e6:.2f} M samples/s "
           f"(target >= 10 M/s: {'met' if n / dt >= 1e7 else 'MISSED'}); "
           f"{len(res.trajectory)} poses, path {res.trajectory.path_length() / 1000:.1f} km")
+    import dataclasses
+    soft = dataclasses.replace(drive, calib=dataclasses.replace(drive.calib, rear_compliance=np.radians(-0.23)))
+    dtc, _ = best_of(lambda: og.run_og(soft), 3)
+    print(f"  with a cornering compliance (Calibration.rear_compliance, the sideways step per sample): "
+          f"{dtc * 1e3:.1f} ms = {dtc / dt:.2f} x rigid")
     if profile or n / dt < 1e7:
         profile_og(drive)
 

@@ -10,8 +10,9 @@ a rigid one. Per 1 s window (speed > 3 m/s) the lateral wheel velocity is regres
 of the wheel's yaw (u) and a GT velocity bias. Std: block bootstrap over 30 s blocks.
 
 The same estimator on the simulator's replay of the same route (same turns and speeds) with the
-``realistic`` preset (true C = -0.3 deg per m/s^2) and with the ``default`` preset (rigid) shows
-what it returns when the answer is known.
+``realistic`` preset (true C = -0.23 deg per m/s^2: the preset took the value this script measures
+on the real car) and with the ``default`` preset (rigid) shows what it returns when the answer is
+known.
 
     python experiments/compliance_real.py [--seeds 3]
 

@@ -51,7 +51,8 @@ EFFECTS = {
     "suspension pitch / roll": {"suspension": SuspensionParams()},
     "GT origin 1.6 m up (+ suspension)": {"suspension": SuspensionParams(),
                                           "vehicle": VehicleParams(gt_height_m=1.6)},
-    "cornering compliance 0.3 deg/(m/s2)": {"vehicle": VehicleParams(rear_compliance=_REAL.vehicle.rear_compliance)},
+    f"cornering compliance {np.degrees(_REAL.vehicle.rear_compliance):.2f} deg/(m/s2)":
+        {"vehicle": VehicleParams(rear_compliance=_REAL.vehicle.rear_compliance)},
     "tyre growth k = 2e-3": {"encoder": EncoderParams(tyre_growth=2e-3)},
     "gyro scale 150 ppm + 0.1 mrad axes": {"imu": ImuParams(gyro_scale_sigma=150e-6, gyro_misalignment_sigma=1e-4)},
     "tactical IMU noise / bias": {"imu": ImuParams(**_TACT)},

@@ -98,7 +98,9 @@ def test_calibrate_writes_the_compliance_and_og_uses_it(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "cornering compliance" in out
     fitted = yaml.safe_load(cal.read_text())
-    assert -0.4 < np.degrees(fitted["rear_compliance"]) < -0.2                # truth: -0.3 deg per m/s^2
+    from ogfg.sim import SimConfig
+    truth = -np.degrees(SimConfig.preset("realistic").vehicle.rear_compliance)     # -0.23 deg per m/s^2
+    assert abs(np.degrees(fitted["rear_compliance"]) - truth) < 0.05
     rigid = tmp_path / "rigid.yaml"
     rigid.write_text(yaml.safe_dump({k: v for k, v in fitted.items() if k != "rear_compliance"}))
     err = {}

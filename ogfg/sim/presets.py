@@ -8,7 +8,8 @@
 * ``realistic``: a calibrated Boreas-like car (``experiments/sim_realism.py`` measures what each
   part does to OG; see there and DEVELOPERS.md): the real altitude of a replayed Boreas route (else
   grades up to 4 %, as on the Toronto route), 2 % camber, suspension, the Applanix origin 1.6 m
-  above the rear axle, rear-axle cornering compliance 0.3 deg per m/s^2, tyre growth
+  above the rear axle, rear-axle cornering compliance 0.23 deg per m/s^2 (the real Boreas car's,
+  measured from its GT: ``experiments/results/compliance_real.md``, -0.226 +- 0.033), tyre growth
   k = 2e-3, a per-drive (per-day) spread of the rolling radius of 0.1 % (tyre pressure with
   temperature, load, wear between calibration and use), a tactical-grade IMU (gravity removed, as
   Boreas ``imu.csv``; gyro scale factor 150 ppm, axes 0.1 mrad), engine / road vibration, GT
@@ -49,7 +50,7 @@ def preset_fields(name: str) -> dict:
         return {"terrain": TerrainParams(max_grade=0.08, camber=0.02), "suspension": SuspensionParams()}
     if name == "realistic":
         return {"terrain": TerrainParams(max_grade=0.04, camber=0.02), "suspension": SuspensionParams(),
-                "vehicle": VehicleParams(gt_height_m=1.6, rear_compliance=np.radians(0.3)),
+                "vehicle": VehicleParams(gt_height_m=1.6, rear_compliance=np.radians(0.23)),
                 "encoder": EncoderParams(tyre_growth=2e-3, m_per_count_rel_std=0.001),
                 "imu": ImuParams(**TACTICAL_IMU, vibration=VibrationParams()),
                 "gt_noise": APPLANIX_GT_NOISE}

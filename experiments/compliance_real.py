@@ -14,7 +14,7 @@ The same estimator on the simulator's replay of the same route (same turns and s
 on the real car) and with the ``default`` preset (rigid) shows what it returns when the answer is
 known.
 
-    python experiments/compliance_real.py [--seeds 3]
+    python experiments/compliance_real.py [--seeds 3] [--quick]
 
 writes ``experiments/results/compliance_real.md`` (needs ``../shared/data/boreas``).
 """
@@ -73,8 +73,11 @@ def lateral_regression(gt, calib: Calibration, n_boot=500, seed=0) -> dict:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="one simulated seed per preset")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
+    if args.quick:
+        args.seeds = 1
     if not (REAL / "applanix" / "lidar_poses.csv").is_file():
         sys.exit(f"{REAL}: the real Boreas sequence is needed (../shared/data/boreas)")
     from ogfg.readers.boreas import read_boreas_gt
@@ -88,7 +91,7 @@ def main(argv=None):
         for seed in range(1, args.seeds + 1):                # a loop per simulated drive
             res = simulate("nominal", f"boreas:{REAL}", seed, preset=preset)
             rows.append({"data": f"simulated replay, {preset} preset, seed {seed}",
-                         "true C [deg per m/s^2]": f"{np.degrees(res.meta['true_rear_compliance']):+.3f}",
+                         "true C [deg per m/s^2]": f"{np.degrees(res.truth.calib.rear_compliance):+.3f}",
                          **lateral_regression(res.drive.gt, res.truth.calib)})
     cols = list(rows[0])
     fmt = lambda v: f"{v:+.4f}" if isinstance(v, float) else str(v)

@@ -2,7 +2,8 @@
 slip-aware smoother on the physics that broke v0.1 on real vehicles.
 
 Scenarios (``ogfg.sim``; every drive is simulated, then run exactly as ``ogfg og`` / ``ogfg smooth``
-would: ``run_og`` and ``smooth`` with their defaults, nothing tuned per scenario):
+would: ``run_og`` and ``smooth`` with their defaults and the drive's true calibration -- including the
+rear cornering compliance, as ``ogfg calibrate`` finds it --, nothing tuned per scenario):
 
 * ``nominal``, ``snow``, ``drift``, ``locked_drift`` (the rear wheel locks completely for 0.5-2 s in
   handbrake drifts and in straight hard braking on ice), ``wheel_spin`` (the wheel spins while the car

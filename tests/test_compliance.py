@@ -42,8 +42,8 @@ def compliant():
 
 def test_the_true_compliance_takes_the_side_slip_out_of_og_and_the_smoother(compliant):
     d = compliant.drive
-    C = compliant.meta["true_rear_compliance"]
-    assert C == pytest.approx(-COMPLIANCE) and d.calib.rear_compliance == 0.0   # written calibration: rigid
+    C = d.calib.rear_compliance
+    assert C == pytest.approx(-COMPLIANCE)                    # the true calibration carries it
     rigid, right, wrong = (run_og(_with_c(d, c)) for c in (0.0, C, -C))
     e = [_t_err(d, og.trajectory) for og in (rigid, right, wrong)]
     print(f"\nOG rigid {e[0]:.4f} %, with C {e[1]:.4f} %, with -C {e[2]:.4f} %")
@@ -56,7 +56,7 @@ def test_the_true_compliance_takes_the_side_slip_out_of_og_and_the_smoother(comp
 
 
 def test_og_stays_the_smoothers_special_case_with_compliance(compliant):
-    d = _with_c(compliant.drive, compliant.meta["true_rear_compliance"])
+    d = compliant.drive
     og = run_og(d)
     res = smooth(d, SmootherOptions(accel=False, motion_prior=False, fix_bias=True), og=og)
     assert np.abs(res.trajectory.poses[:, :2] - og.trajectory.poses[:, :2]).max() <= 1e-9

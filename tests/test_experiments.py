@@ -167,7 +167,7 @@ def test_calibration_wheels_quick(tmp_path):
 def test_compliance_real_finds_the_real_cars_side_slip_and_the_simulated_one(tmp_path):
     """The real Boreas car's rear wheel slides out of turns (real GT alone, no encoder needed); the same
     estimator returns the simulator's known compliance on the replay of the same route."""
-    out = run_script("compliance_real", "--seeds", 1, "--out", tmp_path)
+    out = run_script("compliance_real", "--quick", "--out", tmp_path)
     assert "real Boreas car" in out and (tmp_path / "compliance_real.md").is_file()
     mod = load_module("compliance_real")
     from ogfg.drive import Calibration
@@ -178,5 +178,5 @@ def test_compliance_real_finds_the_real_cars_side_slip_and_the_simulated_one(tmp
     assert -0.6 < C < -0.1 and abs(C) > 4 * sd, real          # measured: -0.226 +- 0.033 deg per m/s^2
     res = simulate("nominal", f"boreas:{mod.REAL}", 1, preset="realistic")
     sim = mod.lateral_regression(res.drive.gt, res.truth.calib, n_boot=100)
-    true_c = np.degrees(res.meta["true_rear_compliance"])
+    true_c = np.degrees(res.truth.calib.rear_compliance)
     assert abs(sim["C [deg per m/s^2]"] - true_c) < 3 * sim["std [deg per m/s^2]"] + 0.02, (sim, true_c)

@@ -418,7 +418,8 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
     T_gt_radar = planar_extrinsic(T_A_R)
     calib = Calibration(mpc, tuple(cfg.vehicle.T_gt_wheel) if multi is None else multi["og_calib"].T_gt_wheel,
                         T_gt_radar, notes=f"TRUE calibration of the simulated vehicle (seed {cfg.seed})",
-                        wheels={} if multi is None else multi["calib"])
+                        wheels={} if multi is None else multi["calib"],
+                        rear_compliance=-float(cfg.vehicle.rear_compliance))    # the estimators' sign (VehicleParams)
     radar = sample_gt(t_rel, g3, mo.omega, rt.origin_en, radar_st, rt.t0_ns)
     lidar = sample_gt(t_rel, g3, mo.omega, rt.origin_en, lidar_st, rt.t0_ns)
     if cfg.flat:
@@ -464,7 +465,6 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
             "duration_s": float(rt.duration_s), "length_m": float(ps.sigma[-1]),
             "gt_length_m": float(gt_dist[-1]), "route_meta": _plain(rt.meta), "flat": cfg.flat,
             "n_episodes": len(slip.episodes), "true_calibration": calib.to_dict(),
-            "true_rear_compliance": -float(cfg.vehicle.rear_compliance),   # the estimators' C (VehicleParams)
             "start_count": int(counts[0]), "enu_origin": list(origin), "t0_ns": int(stamps[0]),
             "imu": imu_meta, "encoder": {"time_offset_s": float(cfg.encoder.time_offset_s),
                                          "tyre_growth": float(cfg.encoder.tyre_growth)},

@@ -68,9 +68,8 @@ class VehicleParams:
     wheel); ``rear_compliance``: rear-axle slip angle per m/s^2 of lateral acceleration [rad per
     m/s^2] (tyre cornering compliance: the rear axle drifts outward in every turn, beta = compliance
     * u * kappa |u|; 0 = rigid tyres). In the estimators' convention (``Calibration.rear_compliance``,
-    lateral wheel velocity ``C u^2 omega``, left positive) this is ``C = -rear_compliance``; the
-    simulator's written calibration keeps C = 0 (what a calibration without ``ogfg calibrate`` knows),
-    ``SimResult.meta["true_rear_compliance"]`` holds the true C.
+    lateral wheel velocity ``C u^2 omega``, left positive) this is ``C = -rear_compliance``, which the
+    simulator's true calibration carries (``SimResult.truth.calib``, the written ``ogfg_calib.yaml``).
 
     Rear-axle cornering compliance of a passenger car is ~ W_r / C_alpha_r = 3-6 deg per g (tyre
     cornering coefficient 0.15-0.3 per deg of slip angle: 0.3-0.6 deg per m/s^2)."""

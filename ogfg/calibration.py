@@ -42,7 +42,8 @@ centre line) would leave a lateral term ``2 C h d omega^2``, always of one sign,
 yaw by -0.003 deg (half its std) and the forward lever arm by +0.5 cm on the realistic preset.
 Without C that side slip looks exactly like a forward lever arm ``C E[v^2]`` (24 cm on a
 simulated car with 0.45 deg per m/s^2, 8 std off, ``tests/test_calibration_coverage.py``); C is
-reported as a nuisance (``compliance``, rad per m/s^2) and separates from the lever arm through
+reported (``compliance``, rad per m/s^2), written to the calibration (``Calibration.rear_compliance``: OG and
+the smoother add the side slip) and separates from the lever arm through
 turns at different speeds. Two guards keep it physical: a drift's sideways slide also looks like a
 (huge) compliance, which no robust loss then rejects (campus drifts: -1.9 deg per m/s^2, forward
 lever arm 87 cm off), so the compliance is fitted without the windows within 1 s of wheel slip
@@ -114,6 +115,7 @@ from .drive import Calibration, Drive
 from .errors import InputError
 
 PARAM_NAMES = ("m_per_count", "x", "y", "yaw", "compliance")
+COMPLIANCE_SIGNIFICANCE = 2.0   # |C| / std below which a calibration writes rigid tyres (rear_compliance 0)
 X_SCALE = (0.01, 0.1, 0.1, 0.01, 0.001)   # typical changes: relative scale, m, m, rad, rad per m/s^2
 MIN_WINDOWS = 20           # fewer moving windows than this in all drives together: InputError
 MIN_BOOT_BLOCKS = 10         # fewer: a warning
@@ -427,7 +429,7 @@ class CalibrationResult:
                  f"  wheel yaw {np.degrees(yaw):.4f} deg  std {np.degrees(sd['yaw']):.4f} deg "
                  f"(formal {np.degrees(sf['yaw']):.4f} deg)   [std: {self.std_method}]",
                  *([f"  rear cornering compliance {np.degrees(self.compliance):+.3f} deg per m/s^2 "
-                    f"(std {np.degrees(sd['compliance']):.3f}; nuisance: side slip in turns)"] if self.compliance is not None else []),
+                    f"(std {np.degrees(sd['compliance']):.3f}; side slip in turns, written as rear_compliance: OG and the smoother use it)"] if self.compliance is not None else []),
                  f"  residual rms {self.residual_rms:.4f} m/s (wheel-lateral {self.residual_rms_lateral:.4f} m/s)"]
         zs = sorted({z for z in self.wheel_z.values() if z})
         if zs:
@@ -781,12 +783,26 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
     cal = Calibration(m, (px, py, yaw), radar, std={k: std[k] for k in PARAM_NAMES[:4]},
                       notes=f"ogfg calibrate: {len(drives)} drive(s) ({', '.join(names)}), {len(s)} windows of "
                             f"{window_s} s, loss {loss}, {lever}, residual rms {rms:.4f} m/s, std: {method}",
-                      rear_compliance=float(sol.x[4]) if fit_compliance else 0.0)
+                      rear_compliance=written_compliance(float(sol.x[4]) if fit_compliance else None,
+                                                         std.get("compliance", 0.0), warnings))
     return CalibrationResult(cal, std, rms, float(np.sqrt(np.mean(lat ** 2))), len(s), float(sol.cost),
                              std_formal, method, loss, f_scale, window_s, min_speed, names, per_drive, offsets,
                              inl, init, warnings, lever_sign, inflation,
                              None if used_block is None else float(used_block), corr_s,
                              float(sol.x[4]) if fit_compliance else None, heights)
+
+
+def written_compliance(C: float | None, std: float, warnings: list) -> float:
+    """The rear cornering compliance a calibration writes (``Calibration.rear_compliance``): the fit
+    when it is significant (``|C| >= COMPLIANCE_SIGNIFICANCE std``), else 0 -- rigid tyres -- with a
+    warning (an insignificant C would only add its noise to OG). ``C`` None: not fitted."""
+    if not C:
+        return 0.0
+    if not std > 0 or abs(C) >= COMPLIANCE_SIGNIFICANCE * std:
+        return float(C)
+    warnings.append(f"the rear cornering compliance {np.degrees(C):+.3f} +- {np.degrees(std):.3f} deg per m/s^2 is "
+                    f"not significant (< {COMPLIANCE_SIGNIFICANCE:g} std): rigid tyres written (rear_compliance 0)")
+    return 0.0
 
 
 def save_result(result: CalibrationResult, path) -> Path:

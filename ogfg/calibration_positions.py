@@ -489,7 +489,7 @@ class PositionCalibrationResult:
                  f"  wheel yaw {np.degrees(yaw):.3f} deg: not observable from positions, held at the initial value",
                  f"  gyro scale error {100 * self.gyro_scale:+.3f} % +- {100 * self.gyro_scale_std:.3f} % (nuisance)",
                  *([f"  rear cornering compliance {np.degrees(self.compliance):+.3f} deg per m/s^2 (std "
-                    f"{np.degrees(self.compliance_std):.3f}; nuisance: side slip in turns)"]
+                    f"{np.degrees(self.compliance_std):.3f}; side slip in turns, written as rear_compliance: OG and the smoother use it)"]
                    if self.compliance is not None else []),
                  f"  fix residuals: rms {self.residual_rms:.3f} m, robust sigma {self.residual_sigma:.3f} m per axis   "
                  f"[std: {self.std_method}]"]
@@ -543,7 +543,7 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
         raise InputError("calibrate: the recordings count the wheel in different units ("
                          + ", ".join(f"{d.sequence}: {d.encoder.unit}" for d in drives) + "); one m_per_count cannot fit them all")
     import dataclasses
-    from .calibration import block_variance_shares, honest_std
+    from .calibration import block_variance_shares, honest_std, written_compliance
     from .og import run_og
     segment_s = auto_segment_s(drives) if segment_s is None else float(segment_s)
     d0 = drives[0].calib
@@ -610,7 +610,8 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                       notes=f"ogfg calibrate (GT positions): {len(drives)} recording(s) ({', '.join(names)}), {K} "
                             f"segments of ~{segment_s:.0f} s, loss {loss}, fix residual sigma {sigma:.3f} m; wheel yaw "
                             f"held (not observable); std: {method}",
-                      rear_compliance=float(g[4]) if fit_compliance else 0.0)
+                      rear_compliance=written_compliance(float(g[4]) if fit_compliance else None, float(sd[4]),
+                                                         warnings))
     return PositionCalibrationResult(cal, std, std_formal, float(g[3]), float(sd[3]), float(np.sqrt(np.mean(r ** 2))),
                                      sigma, c, loss, float(segment_s), K, len(r), names, info, method,
                                      dict(zip(("m_per_count", "x", "y", "gyro_scale", "compliance"), (float(v) for v in k))),

@@ -86,6 +86,10 @@ def test_recovers_scale_and_lever_arm_within_two_sigma(drives):
         assert z["scale_std_percent"] < 0.03 + 0.02 * sigma and z["lever_std_cm"] < 15 + 5 * sigma
         assert abs(r.gyro_scale) < 2.5 * r.gyro_scale_std + 1e-4          # the simulated gyro has no scale error
         assert r.calibration.T_gt_wheel[2] == truth.T_gt_wheel[2]          # the yaw is held, not estimated
+        # rigid tyres: the compliance is held at its bound or insignificant, and rigid tyres are written
+        assert r.calibration.rear_compliance == 0.0
+        if r.compliance:
+            assert abs(r.compliance) < 2 * r.compliance_std and any("not significant" in w for w in r.warnings)
         assert all(1.1 < r.inflation[k] < 2.0 for k in ("m_per_count", "x", "y")) and r.std["m_per_count"] > 0
 
 

@@ -109,3 +109,12 @@ def test_calibrate_writes_the_compliance_and_og_uses_it(tmp_path, capsys):
         err[name] = json.loads((tmp_path / name / "metrics.json").read_text())["t_err_percent"]
     print(f"\nOG: rigid {err['rigid']:.4f} %, with the fitted compliance {err['compliant']:.4f} %")
     assert err["compliant"] < 0.75 * err["rigid"]
+
+
+def test_bag_reader_keeps_the_compliance_of_the_calibration_file(husky_bag, tmp_path):
+    """A calibration file given to a bag reader keeps its compliance (not silently rigid)."""
+    from ogfg.readers import open_drive
+    f = Calibration(1e-6, (0.0, 0.0, 0.0), rear_compliance=-0.004).save(tmp_path / "c.yaml")
+    d = open_drive(husky_bag, wheel_topic="/husky_velocity_controller/odom", imu_up="y", calib=str(f))
+    assert d.calib.rear_compliance == -0.004
+    assert run_og(d).steps.lateral is not None

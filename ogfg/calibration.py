@@ -428,8 +428,7 @@ class CalibrationResult:
                  f"(formal {100 * sf['x']:.2f} / {100 * sf['y']:.2f} cm)",
                  f"  wheel yaw {np.degrees(yaw):.4f} deg  std {np.degrees(sd['yaw']):.4f} deg "
                  f"(formal {np.degrees(sf['yaw']):.4f} deg)   [std: {self.std_method}]",
-                 *([f"  rear cornering compliance {np.degrees(self.compliance):+.3f} deg per m/s^2 "
-                    f"(std {np.degrees(sd['compliance']):.3f}; side slip in turns, written as rear_compliance: OG and the smoother use it)"] if self.compliance is not None else []),
+                 *compliance_line(self.compliance, sd.get("compliance", 0.0), self.calibration.rear_compliance),
                  f"  residual rms {self.residual_rms:.4f} m/s (wheel-lateral {self.residual_rms_lateral:.4f} m/s)"]
         zs = sorted({z for z in self.wheel_z.values() if z})
         if zs:
@@ -784,7 +783,7 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
                       notes=f"ogfg calibrate: {len(drives)} drive(s) ({', '.join(names)}), {len(s)} windows of "
                             f"{window_s} s, loss {loss}, {lever}, residual rms {rms:.4f} m/s, std: {method}",
                       rear_compliance=written_compliance(float(sol.x[4]) if fit_compliance else None,
-                                                         std.get("compliance", 0.0), warnings))
+                                                         std.get("compliance", 0.0)))
     return CalibrationResult(cal, std, rms, float(np.sqrt(np.mean(lat ** 2))), len(s), float(sol.cost),
                              std_formal, method, loss, f_scale, window_s, min_speed, names, per_drive, offsets,
                              inl, init, warnings, lever_sign, inflation,
@@ -792,17 +791,23 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
                              float(sol.x[4]) if fit_compliance else None, heights)
 
 
-def written_compliance(C: float | None, std: float, warnings: list) -> float:
+def written_compliance(C: float | None, std: float) -> float:
     """The rear cornering compliance a calibration writes (``Calibration.rear_compliance``): the fit
-    when it is significant (``|C| >= COMPLIANCE_SIGNIFICANCE std``), else 0 -- rigid tyres -- with a
-    warning (an insignificant C would only add its noise to OG). ``C`` None: not fitted."""
+    when it is significant (``|C| >= COMPLIANCE_SIGNIFICANCE std``), else 0 -- rigid tyres (an
+    insignificant C would only add its noise to OG; the summary says which). ``C`` None: not fitted."""
     if not C:
         return 0.0
-    if not std > 0 or abs(C) >= COMPLIANCE_SIGNIFICANCE * std:
-        return float(C)
-    warnings.append(f"the rear cornering compliance {np.degrees(C):+.3f} +- {np.degrees(std):.3f} deg per m/s^2 is "
-                    f"not significant (< {COMPLIANCE_SIGNIFICANCE:g} std): rigid tyres written (rear_compliance 0)")
-    return 0.0
+    return float(C) if not std > 0 or abs(C) >= COMPLIANCE_SIGNIFICANCE * std else 0.0
+
+
+def compliance_line(C: float | None, std: float, written: float) -> list:
+    """The summary line of a fitted compliance (none when it was not fitted)."""
+    if C is None:
+        return []
+    what = ("written as rear_compliance: OG and the smoother use it" if written else
+            f"not significant (< {COMPLIANCE_SIGNIFICANCE:g} std): rigid tyres written")
+    return [f"  rear cornering compliance {np.degrees(C):+.3f} deg per m/s^2 (std {np.degrees(std):.3f}; side slip "
+            f"in turns, {what})"]
 
 
 def save_result(result: CalibrationResult, path) -> Path:

@@ -61,6 +61,7 @@ import numpy as np
 from factors import se2
 
 from .arrays import run_starts
+from .calibration import block_variance_shares, calibration_errors, compliance_line, honest_std, written_compliance
 from .drive import Calibration, Drive
 from .errors import InputError
 
@@ -488,9 +489,7 @@ class PositionCalibrationResult:
                  f"({ax:+.3f}, {ay:+.3f}) m",
                  f"  wheel yaw {np.degrees(yaw):.3f} deg: not observable from positions, held at the initial value",
                  f"  gyro scale error {100 * self.gyro_scale:+.3f} % +- {100 * self.gyro_scale_std:.3f} % (nuisance)",
-                 *([f"  rear cornering compliance {np.degrees(self.compliance):+.3f} deg per m/s^2 (std "
-                    f"{np.degrees(self.compliance_std):.3f}; side slip in turns, written as rear_compliance: OG and the smoother use it)"]
-                   if self.compliance is not None else []),
+                 *compliance_line(self.compliance, self.compliance_std or 0.0, self.calibration.rear_compliance),
                  f"  fix residuals: rms {self.residual_rms:.3f} m, robust sigma {self.residual_sigma:.3f} m per axis   "
                  f"[std: {self.std_method}]"]
         i = self.initial
@@ -500,7 +499,6 @@ class PositionCalibrationResult:
             lines.append(f"  {p['sequence']}: {p['segments']} segments ({p['segments_dropped']} dropped), "
                          f"{p['fixes']} fixes, {p['length_m']:.0f} m")
         if truth is not None:
-            from .calibration import calibration_errors
             e = calibration_errors(c, truth)
             lines.append(f"  vs truth (simulator): scale {e['scale_percent']:+.4f} %, lever arm {e['lever_cm']:.1f} cm "
                          f"(x {e['x_cm']:+.1f}, y {e['y_cm']:+.1f})")
@@ -543,7 +541,6 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
         raise InputError("calibrate: the recordings count the wheel in different units ("
                          + ", ".join(f"{d.sequence}: {d.encoder.unit}" for d in drives) + "); one m_per_count cannot fit them all")
     import dataclasses
-    from .calibration import block_variance_shares, honest_std, written_compliance
     from .og import run_og
     segment_s = auto_segment_s(drives) if segment_s is None else float(segment_s)
     d0 = drives[0].calib
@@ -610,8 +607,7 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                       notes=f"ogfg calibrate (GT positions): {len(drives)} recording(s) ({', '.join(names)}), {K} "
                             f"segments of ~{segment_s:.0f} s, loss {loss}, fix residual sigma {sigma:.3f} m; wheel yaw "
                             f"held (not observable); std: {method}",
-                      rear_compliance=written_compliance(float(g[4]) if fit_compliance else None, float(sd[4]),
-                                                         warnings))
+                      rear_compliance=written_compliance(float(g[4]) if fit_compliance else None, float(sd[4])))
     return PositionCalibrationResult(cal, std, std_formal, float(g[3]), float(sd[3]), float(np.sqrt(np.mean(r ** 2))),
                                      sigma, c, loss, float(segment_s), K, len(r), names, info, method,
                                      dict(zip(("m_per_count", "x", "y", "gyro_scale", "compliance"), (float(v) for v in k))),

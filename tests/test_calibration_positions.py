@@ -89,7 +89,7 @@ def test_recovers_scale_and_lever_arm_within_two_sigma(drives):
         # rigid tyres: the compliance is held at its bound or insignificant, and rigid tyres are written
         assert r.calibration.rear_compliance == 0.0
         if r.compliance:
-            assert abs(r.compliance) < 2 * r.compliance_std and any("not significant" in w for w in r.warnings)
+            assert abs(r.compliance) < 2 * r.compliance_std and "not significant" in r.summary()
         assert all(1.1 < r.inflation[k] < 2.0 for k in ("m_per_count", "x", "y")) and r.std["m_per_count"] > 0
 
 

@@ -102,7 +102,10 @@ def main(argv=None):
           f"Lateral velocity of the rear-left wheel point (GT, 3-D lever arm) per {WINDOW_S:g} s window above "
           f"{MIN_SPEED:g} m/s, regressed on [u^2 omega, omega, u, 1]; std: {BLOCK_S:g} s block bootstrap. "
           "Convention of `Calibration.rear_compliance` (C < 0: the wheel slides out of the turn). See the "
-          "script's docstring.", "", table, ""]
+          "script's docstring.", "", table, "",
+          "The bootstrap std is optimistic: on the simulated replays the estimate scatters around the true "
+          "value by 2-4x its std (few turns; suspension roll in them), so read the real car's value as "
+          "about +-0.05 deg per m/s^2.", ""]
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "compliance_real.md").write_text("\n".join(md))
     print("\n".join(md))

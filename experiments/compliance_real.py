@@ -7,7 +7,9 @@ lateral axis, is ``C u^2 omega`` for a tyre with cornering compliance C (rad per
 acceleration u omega; ``Calibration.rear_compliance``'s convention, C < 0: out of the turn), zero for
 a rigid one. Per 1 s window (speed > 3 m/s) the lateral wheel velocity is regressed on
 ``[u^2 omega, omega, u, 1]``: the other columns absorb an error of the forward lever arm (omega),
-of the wheel's yaw (u) and a GT velocity bias. Std: block bootstrap over 30 s blocks.
+of the wheel's yaw (u: the direction of the wheel point's GT velocity is the yaw a calibration finds,
+so this term is the real wheel yaw minus the assumed one) and a GT velocity bias. Std: block
+bootstrap over 30 s blocks.
 
 The same estimator on the simulator's replay of the same route (same turns and speeds) with the
 ``realistic`` preset (true C = -0.23 deg per m/s^2: the preset took the value this script measures
@@ -63,9 +65,11 @@ def lateral_regression(gt, calib: Calibration, n_boot=500, seed=0) -> dict:
     for _ in range(n_boot):                                  # a loop per bootstrap replicate
         pick = rng.choice(ids, len(ids))
         rows = np.concatenate([np.flatnonzero(blocks == b) for b in pick])
-        reps.append(np.linalg.lstsq(X[rows], y[rows], rcond=None)[0][0])
-    return {"C [deg per m/s^2]": float(np.degrees(coef[0])), "std [deg per m/s^2]": float(np.degrees(np.std(reps))),
+        reps.append(np.linalg.lstsq(X[rows], y[rows], rcond=None)[0])
+    sd = np.std(reps, axis=0)
+    return {"C [deg per m/s^2]": float(np.degrees(coef[0])), "std [deg per m/s^2]": float(np.degrees(sd[0])),
             "lever arm term [m]": float(coef[1]), "yaw term [deg]": float(np.degrees(coef[2])),
+            "yaw term std [deg]": float(np.degrees(sd[2])),
             "windows": int(ok.sum()), "max |u omega| [m/s^2]": float(np.max(np.abs(u * w)[ok])),
             "residual RMS [m/s]": float(np.sqrt(np.mean((y - X @ coef) ** 2)))}
 

@@ -10,7 +10,14 @@ is refused (``InputError`` with the measured value and the option that corrects 
 * **clocks**: the lag maximising the correlation of the gyro yaw rate with the GT yaw rate (IMU), and
   of the wheel speed with the GT speed of the wheel point (encoder), on a 100 Hz grid (10 ms
   resolution); positive = the sensor's stamps are late. Warn beyond ``CLOCK_WARN_S`` (20 ms), refuse
-  beyond ``CLOCK_REFUSE_S`` (0.1 s).
+  beyond ``CLOCK_REFUSE_S`` (0.1 s);
+* **wheel yaw**: the direction of the wheel point's GT velocity (``v_GT + w x p`` in the wheel
+  frame) on straight, moving samples (``|w_GT| < 0.02 rad/s``, > 3 m/s: no compliance, no lever arm)
+  is the wheel's rolling axis: its median angle to the calibration's axis is the yaw error. On the
+  leaderboard a yaw error conjugates every relative pose: ~1.5 % translation error per degree
+  (0.55 deg: 0.03 -> 0.83 % on the simulated replay). Warn beyond ``WHEEL_YAW_WARN_DEG`` (0.2 deg).
+  Measured on the real Boreas GT with the Boreas default wheel pose (yaw 90 deg): -0.55 deg
+  (``experiments/results/compliance_real.md``).
 
 :func:`apply_corrections` applies a gyro scale and clock offsets (the ``--gyro-scale``,
 ``--imu-time-offset`` and ``--encoder-time-offset`` options); corrected inputs pass the checks. GT
@@ -30,6 +37,9 @@ GYRO_SCALE_REFUSE = 0.2
 CLOCK_WARN_S = 0.02
 CLOCK_REFUSE_S = 0.1
 TURNING = 0.05          # rad/s: samples used for the gyro scale
+WHEEL_YAW_WARN_DEG = 0.2
+STRAIGHT = 0.02         # rad/s: |GT yaw rate| below which a sample counts as straight (wheel yaw check)
+STRAIGHT_MIN_SPEED = 3.0  # m/s
 GRID_S = 0.01           # s: grid of the clock cross-correlation
 MAX_LAG_S = 5.0
 
@@ -121,6 +131,19 @@ def encoder_lag(drive: Drive) -> float | None:
     return lag_s(v_gt, v, GRID_S, MAX_LAG_S)
 
 
+def wheel_yaw_error(gt, calib) -> float | None:
+    """Yaw error [rad] of ``calib``'s wheel axis against GT (module docstring): median angle of the
+    wheel point's GT velocity in the wheel frame on straight moving samples (None: fewer than 100)."""
+    from .readers.boreas import _gt_wheel_velocity
+    if gt is None or gt.yaw_rate is None or gt.body_velocity is None:
+        return None
+    v = _gt_wheel_velocity(gt, calib, gt.stamps)
+    ok = (np.abs(gt.yaw_rate) < STRAIGHT) & (v[:, 0] > STRAIGHT_MIN_SPEED)
+    if ok.sum() < 100:
+        return None
+    return float(np.median(np.arctan2(v[ok, 1], v[ok, 0])))
+
+
 def check_drive(drive: Drive) -> tuple[dict, list[str]]:
     """Measure the gyro scale and the clocks against GT (module docstring). Returns (measured values,
     warnings); raises InputError when a value is beyond its refusal limit."""
@@ -131,7 +154,14 @@ def check_drive(drive: Drive) -> tuple[dict, list[str]]:
         return {}, ["ground truth without yaw rate / velocities (positions only): gyro scale and sensor clocks "
                     "not checked against it"]
     vals = {"gyro_scale": gyro_scale(drive), "imu_lag_s": imu_lag(drive), "encoder_lag_s": encoder_lag(drive)}
+    dy = wheel_yaw_error(drive.gt, drive.calib)
+    vals["wheel_yaw_error_deg"] = None if dy is None else float(np.degrees(dy))
     warns = []
+    if dy is not None and abs(np.degrees(dy)) > WHEEL_YAW_WARN_DEG:
+        warns.append(f"the wheel point's GT velocity runs {np.degrees(dy):+.2f} deg off the calibration's rolling axis "
+                     f"(wheel yaw {np.degrees(drive.calib.T_gt_wheel[2]):.2f} deg; the GT says "
+                     f"{np.degrees(drive.calib.T_gt_wheel[2] + dy):.2f}): on the leaderboard that costs ~"
+                     f"{1.5 * abs(np.degrees(dy)):.1f} % translation error; ogfg calibrate fits the yaw")
     s = vals["gyro_scale"]
     if s is not None and abs(s - 1) > GYRO_SCALE_REFUSE:
         hint = " (logged in deg/s?)" if abs(s - np.degrees(1.0)) < 0.05 * np.degrees(1.0) else \

@@ -44,6 +44,30 @@ def test_clean_drive_passes_the_checks(nominal):
     assert abs(vals["encoder_lag_s"]) <= 0.01 and warns == []
 
 
+def test_a_wrong_wheel_yaw_is_measured_against_gt_and_warned(nominal):
+    """Half a degree of wheel yaw costs ~0.8 % on the leaderboard: the GT's wheel-point velocity
+    direction measures it, a clean drive gives 0 (test_clean_drive_passes_the_checks: no warning)."""
+    c = nominal.calib
+    off = dataclasses.replace(nominal, calib=dataclasses.replace(c, T_gt_wheel=(*c.T_gt_wheel[:2], c.T_gt_wheel[2] + np.radians(0.5))))
+    vals, warns = checks.check_drive(off)
+    assert vals["wheel_yaw_error_deg"] == pytest.approx(-0.5, abs=0.02)
+    assert any("-0.50 deg off the calibration's rolling axis" in w and "ogfg calibrate" in w for w in warns)
+    assert abs(checks.check_drive(nominal)[0]["wheel_yaw_error_deg"]) < 0.02
+
+
+def test_real_boreas_gt_says_the_default_wheel_yaw_is_half_a_degree_off():
+    """Real data: on the shared Boreas sequence the rear-left wheel point's GT velocity runs ~0.4-0.55
+    deg clockwise of the Boreas default rolling axis (Applanix +y): OG with the defaults would pay
+    ~0.7 % on the leaderboard for it."""
+    from conftest import BOREAS_SEQ
+    from ogfg.drive import Calibration
+    from ogfg.readers.boreas import read_boreas_gt
+    if not (BOREAS_SEQ / "applanix" / "lidar_poses.csv").is_file():
+        pytest.skip("needs the real Boreas sequence in ../shared")
+    gt = read_boreas_gt(BOREAS_SEQ, "lidar")[0]
+    assert -0.7 < np.degrees(checks.wheel_yaw_error(gt, Calibration())) < -0.3
+
+
 def test_og_and_smoothed_share_the_metric_on_position_only_gt(husky_bag, tmp_path):
     """The printout once said 'OG 6.16 % -> smoothed 1.76 %' where OG really was 0.73 %: OG was scored
     with the full SE(2) metric on a heading-from-motion, the smoothed estimate position-only."""

@@ -16,8 +16,8 @@ is refused (``InputError`` with the measured value and the option that corrects 
   is the wheel's rolling axis: its median angle to the calibration's axis is the yaw error. On the
   leaderboard a yaw error conjugates every relative pose: ~1.5 % translation error per degree
   (0.55 deg: 0.03 -> 0.83 % on the simulated replay). Warn beyond ``WHEEL_YAW_WARN_DEG`` (0.2 deg).
-  Measured on the real Boreas GT with the Boreas default wheel pose (yaw 90 deg): -0.55 deg
-  (``experiments/results/compliance_real.md``).
+  Measured on the real Boreas GT with the Boreas default wheel pose (yaw 90 deg): -0.42 deg (this
+  median; -0.55 +- 0.03 deg by the regression of ``experiments/compliance_real.py``).
 
 :func:`apply_corrections` applies a gyro scale and clock offsets (the ``--gyro-scale``,
 ``--imu-time-offset`` and ``--encoder-time-offset`` options); corrected inputs pass the checks. GT

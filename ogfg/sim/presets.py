@@ -9,7 +9,7 @@
   part does to OG; see there and DEVELOPERS.md): the real altitude of a replayed Boreas route (else
   grades up to 4 %, as on the Toronto route), 2 % camber, suspension, the Applanix origin 1.6 m
   above the rear axle, rear-axle cornering compliance 0.23 deg per m/s^2 (the real Boreas car's,
-  measured from its GT: ``experiments/results/compliance_real.md``, -0.226 +- 0.033), tyre growth
+  measured from its GT: ``experiments/results/compliance_real.md``, -0.23 +- ~0.05), tyre growth
   k = 2e-3, a per-drive (per-day) spread of the rolling radius of 0.1 % (tyre pressure with
   temperature, load, wear between calibration and use), a tactical-grade IMU (gravity removed, as
   Boreas ``imu.csv``; gyro scale factor 150 ppm, axes 0.1 mrad), engine / road vibration, GT

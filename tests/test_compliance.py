@@ -118,3 +118,16 @@ def test_bag_reader_keeps_the_compliance_of_the_calibration_file(husky_bag, tmp_
     d = open_drive(husky_bag, wheel_topic="/husky_velocity_controller/odom", imu_up="y", calib=str(f))
     assert d.calib.rear_compliance == -0.004
     assert run_og(d).steps.lateral is not None
+
+
+def test_isam2_takes_the_compliance_as_the_batch_does():
+    """iSAM2 builds on the same model: with a compliance its optimum is the batch one (Cauchy)."""
+    from ogfg.smoother.isam import smooth_incremental
+    r = simulate("drift", "suburbs", 0, duration_s=60, vehicle=VehicleParams(rear_compliance=COMPLIANCE))
+    og = run_og(r.drive)
+    opt = SmootherOptions(robust="cauchy")
+    batch = smooth(r.drive, opt, og=og)
+    inc = smooth_incremental(r.drive, opt, og=og, covariances=False)
+    assert np.abs(inc.state.X[:, :2] - batch.state.X[:, :2]).max() < 1e-3
+    rigid = smooth(_with_c(r.drive, 0.0), opt, og=run_og(_with_c(r.drive, 0.0)))
+    assert np.abs(rigid.state.X[:, :2] - batch.state.X[:, :2]).max() > 0.05     # the compliance mattered

@@ -186,9 +186,10 @@ def check_drive(drive: Drive) -> tuple[dict, list[str]]:
 
 
 def apply_corrections(drive: Drive, gyro_scale: float | None = None, imu_time_offset_s: float | None = None,
-                      encoder_time_offset_s: float | None = None) -> Drive:
+                      encoder_time_offset_s: float | None = None, rigid_tyres: bool = False) -> Drive:
     """A copy of ``drive`` with the gyro scaled by ``gyro_scale`` and the IMU / encoder stamps moved
-    earlier by their offsets [s] (the values :func:`check_drive` measures)."""
+    earlier by their offsets [s] (the values :func:`check_drive` measures); ``rigid_tyres``: the
+    calibration's cornering compliance set to 0 (the paper's OG on a calibrated car, ``--rigid-tyres``)."""
     imu, enc = drive.imu, drive.encoder
     if gyro_scale is not None:
         if not (np.isfinite(gyro_scale) and gyro_scale > 0):
@@ -203,4 +204,8 @@ def apply_corrections(drive: Drive, gyro_scale: float | None = None, imu_time_of
             return dataclasses.replace(e, stamps=e.stamps - int(round(encoder_time_offset_s * 1e9)),
                                        source=f"{e.source} shifted {-encoder_time_offset_s:+g} s")
         enc, encs = shift(enc), tuple(shift(e) for e in encs)
-    return dataclasses.replace(drive, imu=imu, encoder=enc, encoders=encs)
+    calib = drive.calib
+    if rigid_tyres and calib.rear_compliance:
+        calib = dataclasses.replace(calib, rear_compliance=0.0,
+                                    notes=f"{calib.notes}; rigid tyres (--rigid-tyres)".lstrip("; "))
+    return dataclasses.replace(drive, imu=imu, encoder=enc, encoders=encs, calib=calib)

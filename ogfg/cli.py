@@ -92,6 +92,8 @@ def _add_og_options(p):
                    help="time constant of the gyro-bias low-pass update during stops [s] (default 10)")
     p.add_argument("--bias-init", type=float, default=2.0, metavar="S",
                    help="length of the stationary window for the initial gyro bias [s] (default 2, as the paper)")
+    p.add_argument("--rigid-tyres", action="store_true",
+                   help="ignore the calibration's rear_compliance (the paper's OG with rigid tyres)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     g = p.add_argument_group("IMU alignment and sensor checks (decided from the data unless given)")
     g.add_argument("--imu-gravity", choices=["auto", "included", "removed"], default="auto",
@@ -131,7 +133,7 @@ def _bias_params(args):
 
 def _corrections(args) -> dict:
     return {"gyro_scale": args.gyro_scale, "imu_time_offset_s": args.imu_time_offset,
-            "encoder_time_offset_s": args.encoder_time_offset}
+            "encoder_time_offset_s": args.encoder_time_offset, "rigid_tyres": args.rigid_tyres}
 
 
 def run_og_on_folder(seq_dir, out_dir, calib=None, gyro="auto", bias_params=None, plots=True, corrections=None,

@@ -88,14 +88,15 @@ def evaluate(drive: Drive, est_wheel: Trajectory) -> tuple[Trajectory | None, Tr
     return ref, est, frame, md
 
 
-def read_checked(path, gyro_scale=None, imu_time_offset_s=None, encoder_time_offset_s=None, **reader_options):
+def read_checked(path, gyro_scale=None, imu_time_offset_s=None, encoder_time_offset_s=None, rigid_tyres=False,
+                 **reader_options):
     """Read a recording (:func:`ogfg.readers.open_drive`), apply the user's corrections and check the
     gyro scale and the sensor clocks against GT (:mod:`ogfg.checks`: refuses what would give garbage).
     Returns (drive, measured values, warnings)."""
     from . import checks
     from .readers import open_drive
     drive = open_drive(path, **reader_options)
-    drive = checks.apply_corrections(drive, gyro_scale, imu_time_offset_s, encoder_time_offset_s)
+    drive = checks.apply_corrections(drive, gyro_scale, imu_time_offset_s, encoder_time_offset_s, rigid_tyres)
     values, warnings = checks.check_drive(drive)
     return drive, values, warnings
 

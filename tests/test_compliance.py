@@ -109,6 +109,10 @@ def test_calibrate_writes_the_compliance_and_og_uses_it(tmp_path, capsys):
         err[name] = json.loads((tmp_path / name / "metrics.json").read_text())["t_err_percent"]
     print(f"\nOG: rigid {err['rigid']:.4f} %, with the fitted compliance {err['compliant']:.4f} %")
     assert err["compliant"] < 0.75 * err["rigid"]
+    # --rigid-tyres: the paper's OG from the same (compliant) calibration file
+    assert main(["-q", "og", str(seq), "--calib", str(cal), "--rigid-tyres", "--out", str(tmp_path / "forced")]) == 0
+    forced = json.loads((tmp_path / "forced" / "metrics.json").read_text())["t_err_percent"]
+    assert forced == pytest.approx(err["rigid"], rel=1e-9)
 
 
 def test_bag_reader_keeps_the_compliance_of_the_calibration_file(husky_bag, tmp_path):

@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from factors import se2
-from ogfg.calibration import gt_velocity_at_wheel_height, window_mean
+from ogfg.calibration import window_mean
 from ogfg.drive import Calibration
+from ogfg.readers.boreas import _gt_wheel_velocity
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "results"
@@ -45,10 +45,7 @@ def lateral_regression(gt, calib: Calibration, n_boot=500, seed=0) -> dict:
     """C [rad per m/s^2] and its block-bootstrap std from the GT wheel-point lateral velocity (module
     docstring), plus the fit's other coefficients and its residual RMS."""
     t = gt.stamps
-    v = gt_velocity_at_wheel_height(gt, gt.wheel_z)
-    px, py, yaw = calib.T_gt_wheel
-    vw = v + gt.yaw_rate[:, None] * np.array([-py, px])
-    lat = se2.rotate(-yaw, vw)[:, 1]                          # wheel-frame lateral velocity [m/s]
+    lat = _gt_wheel_velocity(gt, calib, wheel_z=gt.wheel_z)[:, 1]   # wheel-frame lateral velocity [m/s]
     lo = np.arange(t[0], t[-1] - int(WINDOW_S * 1e9), int(WINDOW_S * 1e9))
     hi = lo + int(WINDOW_S * 1e9)
     y = window_mean(t, lat[:, None], lo, hi)[:, 0]
@@ -58,14 +55,16 @@ def lateral_regression(gt, calib: Calibration, n_boot=500, seed=0) -> dict:
     X = np.column_stack([u * u * w, w, u, np.ones_like(u)])[ok]
     y, tk = y[ok], lo[ok]
     coef = np.linalg.lstsq(X, y, rcond=None)[0]
-    blocks = ((tk - tk[0]) // int(BLOCK_S * 1e9)).astype(int)
-    ids = np.unique(blocks)
-    rng = np.random.default_rng(seed)
-    reps = []
-    for _ in range(n_boot):                                  # a loop per bootstrap replicate
-        pick = rng.choice(ids, len(ids))
-        rows = np.concatenate([np.flatnonzero(blocks == b) for b in pick])
-        reps.append(np.linalg.lstsq(X[rows], y[rows], rcond=None)[0])
+    blocks = np.unique((tk - tk[0]) // int(BLOCK_S * 1e9), return_inverse=True)[1]
+    nb = blocks.max() + 1
+    XtX = np.zeros((nb, 4, 4))                               # per-block normal equations
+    np.add.at(XtX, blocks, X[:, :, None] * X[:, None, :])
+    Xty = np.zeros((nb, 4))
+    np.add.at(Xty, blocks, X * y[:, None])
+    M = np.zeros((n_boot, nb))                               # block multiplicities of each replicate
+    picks = np.random.default_rng(seed).integers(0, nb, (n_boot, nb))
+    np.add.at(M, (np.repeat(np.arange(n_boot), nb), picks.ravel()), 1.0)
+    reps = np.linalg.solve(np.einsum("rb,bij->rij", M, XtX), np.einsum("rb,bi->ri", M, Xty)[..., None])[..., 0]
     sd = np.std(reps, axis=0)
     return {"C [deg per m/s^2]": float(np.degrees(coef[0])), "std [deg per m/s^2]": float(np.degrees(sd[0])),
             "lever arm term [m]": float(coef[1]), "yaw term [deg]": float(np.degrees(coef[2])),

@@ -137,7 +137,7 @@ def wheel_yaw_error(gt, calib) -> float | None:
     from .readers.boreas import _gt_wheel_velocity
     if gt is None or gt.yaw_rate is None or gt.body_velocity is None:
         return None
-    v = _gt_wheel_velocity(gt, calib, gt.stamps)
+    v = _gt_wheel_velocity(gt, calib)
     ok = (np.abs(gt.yaw_rate) < STRAIGHT) & (v[:, 0] > STRAIGHT_MIN_SPEED)
     if ok.sum() < 100:
         return None

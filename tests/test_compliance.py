@@ -135,3 +135,21 @@ def test_isam2_takes_the_compliance_as_the_batch_does():
     assert np.abs(inc.state.X[:, :2] - batch.state.X[:, :2]).max() < 1e-3
     rigid = smooth(_with_c(r.drive, 0.0), opt, og=run_og(_with_c(r.drive, 0.0)))
     assert np.abs(rigid.state.X[:, :2] - batch.state.X[:, :2]).max() > 0.05     # the compliance mattered
+
+
+def test_the_linear_compliance_in_a_drift_keeps_the_slide_visible():
+    """The model assumes a linear tyre (side slip C a_lat) everywhere, slides included: on drift and
+    locked-wheel drives of a compliant car the default smoother with the true C still takes out the
+    slides (< 0.3 %) and flags them about as well as with rigid tyres."""
+    from ogfg.smoother.outputs import flag_scores, interval_labels
+    for scenario in ("drift", "locked_drift"):
+        r = simulate(scenario, "suburbs", 2, duration_s=300, vehicle=VehicleParams(rear_compliance=COMPLIANCE))
+        f1 = {}
+        for name, d in (("compliant", r.drive), ("rigid", _with_c(r.drive, 0.0))):
+            sm = smooth(d, og=run_og(d))
+            f1[name] = flag_scores(sm.slip_flags(), interval_labels(sm)["flag"])["f1"]
+            if name == "compliant":
+                err, og_err = _t_err(d, sm.trajectory), _t_err(d, sm.model.og.trajectory)
+        print(f"\n{scenario}: OG {og_err:.3f} %, smoothed {err:.3f} %, F1 {f1}")
+        assert og_err > 1.0 and err < 0.3
+        assert f1["compliant"] > 0.8 and f1["compliant"] > f1["rigid"] - 0.05

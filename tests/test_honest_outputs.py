@@ -53,6 +53,11 @@ def test_a_wrong_wheel_yaw_is_measured_against_gt_and_warned(nominal):
     assert vals["wheel_yaw_error_deg"] == pytest.approx(-0.5, abs=0.02)
     assert any("-0.50 deg off the calibration's rolling axis" in w and "ogfg calibrate" in w for w in warns)
     assert abs(checks.check_drive(nominal)[0]["wheel_yaw_error_deg"]) < 0.02
+    # the check assumes the wheel point moves along its axis on straights: locked-wheel braking slides
+    # on ice, drifts, camber and a compliant axle (realistic preset) must not fake a yaw error
+    slides = simulate("locked_drift", "suburbs", seed=1, duration_s=300, preset="realistic").drive
+    vals, warns = checks.check_drive(slides)
+    assert abs(vals["wheel_yaw_error_deg"]) < 0.05 and not any("rolling axis" in w for w in warns)
 
 
 def test_real_boreas_gt_says_the_default_wheel_yaw_is_half_a_degree_off():

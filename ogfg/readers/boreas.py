@@ -374,14 +374,21 @@ def read_boreas_gt(seq_dir, which: str = "auto", origin=None, T_gt_radar=None):
 
 # --------------------------------------------------------------------------------------------
 # consistency checks against ground truth
-def _gt_wheel_velocity(gt: GroundTruth, calib: Calibration, stamps: np.ndarray):
-    """GT velocity of the wheel point in the wheel frame at ``stamps`` (inside the GT span):
-    R v_wheel = v_GT + w x p."""
-    ref = gt.stamps[0]
-    q = (stamps - ref).astype(float)
-    tg = (gt.stamps - ref).astype(float)
-    v = np.column_stack([np.interp(q, tg, gt.body_velocity[:, 0]), np.interp(q, tg, gt.body_velocity[:, 1])])
-    w = np.interp(q, tg, gt.yaw_rate)
+def _gt_wheel_velocity(gt: GroundTruth, calib: Calibration, stamps: np.ndarray | None = None,
+                       wheel_z: float | None = None):
+    """GT velocity of the wheel point in the wheel frame at ``stamps`` (inside the GT span; None: the
+    GT's own stamps): R v_wheel = v_GT + w x p, planar, or with the 3-D lever-arm term of a wheel
+    ``wheel_z`` below the GT origin (:func:`ogfg.calibration.gt_velocity_at_wheel_height`)."""
+    v, w = gt.body_velocity, gt.yaw_rate
+    if wheel_z:
+        from ..calibration import gt_velocity_at_wheel_height
+        v = gt_velocity_at_wheel_height(gt, wheel_z)
+    if stamps is not None:
+        ref = gt.stamps[0]
+        q = (stamps - ref).astype(float)
+        tg = (gt.stamps - ref).astype(float)
+        v = np.column_stack([np.interp(q, tg, v[:, 0]), np.interp(q, tg, v[:, 1])])
+        w = np.interp(q, tg, w)
     px, py, yaw = calib.T_gt_wheel
     vw = v + w[:, None] * np.array([-py, px])
     return se2.rotate(-yaw, vw)

@@ -74,6 +74,8 @@ BIAS_PRIOR = 0.01              # rad/s, 1-sigma prior of the per-segment residua
 MIN_SEGMENTS = 3
 MIN_BOOT_SEGMENTS = 10         # fewer segments: a warning (the std rests on few blocks)
 MIN_FIXES_PER_SEGMENT = 10
+SLIP_SEGMENT_RATIO = 1.5       # a segment whose fix residual rms exceeds this x the cleanest quarter's ...
+SLIP_SEGMENT_MIN_M = 0.1       # ... and that by this much [m] (OG's own model error: ~1 cm on noise-free fixes)
 STEP_TOL = np.array([1e-8, 1e-5, 1e-5, 1e-7, 1e-7])
 GRID_HZ = 20.0                 # OG is sampled at the fixes and on this grid (perturbation integral)
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -225,6 +227,23 @@ def position_data(drives: list[Drive], m0: float, yaw: float, segment_s: float =
     cat["fix_xy"] = cat["fix_xy"] - gc[cat["fix_seg"]]
     data = PositionData(m0=float(m0), yaw=float(yaw), seg_start=seg_start, seg_fix_start=seg_fix_start, **cat)
     return data, info, warnings
+
+
+def keep_segments(data: PositionData, keep) -> PositionData:
+    """The segments ``keep`` (K,) bool of ``data``, renumbered (fixes stay centred on their own segment)."""
+    import dataclasses
+    keep = np.asarray(keep, bool)
+    new = np.cumsum(keep) - 1
+    gm, fm = keep[data.grid_seg], keep[data.fix_seg]
+    gidx = np.cumsum(gm) - 1
+    grid = {f: getattr(data, f)[gm] for f in ("dp", "tau_mid", "dth_mid", "lat_acc", "theta", "tau", "dth")}
+    fixes = {f: getattr(data, f)[fm] for f in ("fix_xy", "fix_stamps")}
+    segs = {f: getattr(data, f)[keep] for f in ("seg_drive", "seg_span", "seg_length", "seg_turn")}
+    grid_seg, fix_seg = new[data.grid_seg[gm]], new[data.fix_seg[fm]]
+    K = int(keep.sum())
+    return dataclasses.replace(data, **grid, **fixes, **segs, grid_seg=grid_seg, fix_seg=fix_seg,
+                               fix_grid=gidx[data.fix_grid[fm]], seg_start=np.searchsorted(grid_seg, np.arange(K)),
+                               seg_fix_start=np.searchsorted(fix_seg, np.arange(K)), qc=None)
 
 
 # -- the model -------------------------------------------------------------------------------------
@@ -419,6 +438,46 @@ def bootstrap_replicates(data: PositionData, g, L, loss, c, n_boot=200, seed=0, 
     return g - np.linalg.solve(St, st[..., None])[..., 0], M
 
 
+def segment_rms(data: PositionData, g, L) -> np.ndarray:
+    """(K,) per-axis rms of each segment's fix residuals [m] at the solution (g, L)."""
+    rn2 = np.sum(model(data, g, L, jac=False) ** 2, axis=1)
+    K = data.n_segments
+    return np.sqrt(np.bincount(data.fix_seg, rn2, K) / np.maximum(np.bincount(data.fix_seg, None, K), 1) / 2)
+
+
+def inconsistent_segments(data: PositionData, seg_rms, names) -> tuple[np.ndarray, str]:
+    """A warning when some segments' fixes do not follow OG within the fixes' noise: their residual
+    rms exceeds ``SLIP_SEGMENT_RATIO`` x that of the cleanest quarter of the recording's segments (its noise floor;
+    per-segment rms scatter by ~1/sqrt(2 n) for n fixes, 7 % at 60) and ``SLIP_SEGMENT_MIN_M`` above it (a
+    10 cm kink in a 600 m segment is 0.02 % of scale). OG's shape is rigid over a
+    segment unless the wheel slipped (a locked wheel loses metres, a drift slides sideways) or the
+    fixes jump (multipath); either biases the scale and lever arm by more than their std says
+    (simulated drift drives: scale 0.4-1.7 % off at a std of 0.2-0.4 %). Returns (mask (K,), message;
+    empty when consistent)."""
+    K = len(seg_rms)
+    floor = np.zeros(K)
+    for d in np.unique(data.seg_drive):               # per recording: each has its own GNSS quality
+        m = data.seg_drive == d
+        floor[m] = np.quantile(seg_rms[m], 0.25) if m.sum() >= 4 else seg_rms[m].min()
+    mask = ((seg_rms > SLIP_SEGMENT_RATIO * floor) & (seg_rms > floor + SLIP_SEGMENT_MIN_M)
+            & (np.bincount(data.seg_drive, None)[data.seg_drive] >= 2))
+    bad = np.flatnonzero(mask)
+    if not len(bad):
+        return mask, ""
+    spans = []
+    for k in bad[:6]:                                       # a few, for the message
+        d = int(data.seg_drive[k])
+        t0 = (data.seg_span[k, 0] - data.seg_span[data.seg_drive == d, 0].min()) * 1e-9
+        t1 = (data.seg_span[k, 1] - data.seg_span[data.seg_drive == d, 0].min()) * 1e-9
+        spans.append(f"{names[d]} {t0:.0f}-{t1:.0f} s ({seg_rms[k]:.2f} m)")
+    more = f" and {len(bad) - 6} more" if len(bad) > 6 else ""
+    return mask, (f"{len(bad)} of {K} segments do not follow OG within the fixes' noise (residual rms up to "
+                  f"{seg_rms[bad].max():.2f} m per axis against {floor[bad].min():.2f}-{floor[bad].max():.2f} m on "
+                  "the cleanest quarter of their recording): "
+                  + ", ".join(spans) + more + ". Wheel slip (a locked or spinning wheel, a drift) or GNSS jumps "
+                  "there bias the scale and lever arm by more than their std says; calibrate on slip-free drives")
+
+
 def robust_sigma(r):
     """Per-axis std of 2-D residuals ``r`` (N, 2) from their median norm (Rayleigh: median
     |r| = 1.1774 sigma), insensitive to outliers."""
@@ -455,6 +514,8 @@ class PositionCalibrationResult:
     method: str = "positions"
     compliance: float | None = None
     compliance_std: float | None = None
+    segment_rms: np.ndarray | None = None      # (K,) per-axis fix residual rms of each fitted segment [m]
+    segments_left_out: int = 0                 # segments inconsistent with the fixes (slip), left out of the fit
 
     @property
     def antenna_in_wheel(self) -> tuple:
@@ -518,7 +579,8 @@ def auto_segment_s(drives: list[Drive]) -> float:
 def calibrate_positions(drives: list[Drive], initial: Calibration | None = None, segment_s: float | None = None,
                         loss: str = "cauchy", f_scale: float | None = None, std_method: str = "bootstrap",
                         n_boot: int = 200, seed: int = 0, fit_gyro_scale: bool = True, min_length_m: float = 20.0,
-                        max_fix_rate_hz: float = 10.0, fit_compliance: bool = True) -> PositionCalibrationResult:
+                        max_fix_rate_hz: float = 10.0, fit_compliance: bool = True,
+                        drop_inconsistent: bool = False) -> PositionCalibrationResult:
     """Wheel scale and lever arm from GT positions over one or many drives (module docstring).
 
     ``initial``: OG runs with its m_per_count, its wheel pose starts the lever arm and its yaw is
@@ -527,7 +589,12 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
     loss scale (default 3 x the robust residual sigma). ``std_method``: 'bootstrap' (segments as
     blocks, made honest for their number) or 'formal'. ``fit_compliance``: also fit the rear axle's
     cornering compliance C (nuisance, bounded to C <= 0 as in :mod:`ogfg.calibration`: without it
-    the side slip in turns, ``C u^2 omega``, looks like a forward lever arm ``C E[u^2]``)."""
+    the side slip in turns, ``C u^2 omega``, looks like a forward lever arm ``C E[u^2]``).
+    ``drop_inconsistent``: leave out, and refit without, the segments whose fixes OG cannot follow
+    (:func:`inconsistent_segments`: wheel slip or GNSS jumps; always warned about). Off by default: on
+    simulated car drifts it takes the scale from 0.25 to 0.05 % off, but on the real Husky bag (a
+    skid-steer that slides in every turn, 1 m GPS) it drops the turning segments that carry the lever
+    arm, and OG's ATE against the GPS rises from 3.96 to 4.94 m."""
     if not drives:
         raise InputError("calibrate: no drives given")
     if loss not in ("linear", "soft_l1", "huber", "cauchy"):
@@ -570,12 +637,34 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                 g, L, ok = solve(data, g, L, "huber", c, **opts)
             g, L, ok = solve(data, g, L, loss, c, **opts)
         return g, L, ok, sigma, c
-    g, L, ok, sigma, c = fit(fit_compliance)
-    if fit_compliance and g[4] > 0:             # inward: a trade-off with the lever arm, held at the bound
-        fit_compliance = False
-        g, L, ok, sigma, c = fit(False)
-    if not ok or not np.all(np.isfinite(g)) or g[0] <= 0:
-        raise InputError(f"calibrate: the position fit did not converge on {', '.join(names)}; check the data or --init")
+    def fit_bounded(fit_c):
+        g, L, ok, sigma, c = fit(fit_c)
+        if fit_c and g[4] > 0:                  # inward: a trade-off with the lever arm, held at the bound
+            fit_c = False
+            g, L, ok, sigma, c = fit(False)
+        if not ok or not np.all(np.isfinite(g)) or g[0] <= 0:
+            raise InputError(f"calibrate: the position fit did not converge on {', '.join(names)}; check the data or "
+                             "--init")
+        return g, L, sigma, c, fit_c
+    g, L, sigma, c, fit_c = fit_bounded(fit_compliance)
+    seg_rms = segment_rms(data, g, L)
+    bad, msg = inconsistent_segments(data, seg_rms, names)
+    left_out = 0
+    if bad.any() and drop_inconsistent and int((~bad).sum()) >= MIN_SEGMENTS:
+        left_out = int(bad.sum())
+        data = keep_segments(data, ~bad)
+        K = data.n_segments
+        L0 = _init_locals(data, g0)
+        g, L, sigma, c, fit_c = fit_bounded(fit_compliance)
+        msg += f"; those {int(bad.sum())} are left out of the fit"
+        seg_rms = seg_rms[~bad]
+    elif bad.any():
+        msg += ("; they are kept: the result is biased (calibrate_positions(drop_inconsistent=True) leaves them out)"
+                if not drop_inconsistent else f"; they are kept (fewer than {MIN_SEGMENTS} would remain): the result "
+                "is biased")
+    if msg:
+        warnings.append(msg)
+    fit_compliance = fit_c
     r = model(data, g, L, jac=False)
     rn = np.linalg.norm(r, axis=1)
     pg, pl = _priors(fit_gyro_scale, fit_compliance)
@@ -613,4 +702,5 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                                      dict(zip(("m_per_count", "x", "y", "gyro_scale", "compliance"), (float(v) for v in k))),
                                      float(np.mean(rn < c)), init, warnings, reps,
                                      compliance=float(g[4]) if fit_compliance else None,
-                                     compliance_std=float(sd[4]) if fit_compliance else None)
+                                     compliance_std=float(sd[4]) if fit_compliance else None, segment_rms=seg_rms,
+                                     segments_left_out=left_out)

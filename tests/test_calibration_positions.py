@@ -152,6 +152,62 @@ def test_robust_loss_ignores_gnss_outliers(drives):
     assert zp["lever_cm"] > 2 * zr["lever_cm"] or abs(zp["scale_percent"]) > 2 * abs(zr["scale_percent"])
 
 
+def slip_free_scale(res, d):
+    """The scale a calibration should find on a drive with slip: horizontal ground distance per count
+    over the slip-free samples (over the whole drive, slides would count as rolling)."""
+    tr = res.drive.truth
+    ts = np.asarray(tr["stamps"], np.int64)
+    horiz = tr["wheel_ground_speed"] / np.sqrt(1 + tr["grade"] ** 2)
+    ok = ~np.asarray(tr["slip_flag"], bool)
+    ok = ok[1:] & ok[:-1]
+    cnt = np.interp(ts.astype(float), d.encoder.stamps.astype(float), d.encoder.counts.astype(float))
+    return float(np.sum((0.5 * (horiz[1:] + horiz[:-1]) * np.diff(ts) * 1e-9)[ok]) / np.sum(np.diff(cnt)[ok]))
+
+
+def test_segments_with_wheel_slip_are_named_and_left_out():
+    """Drifts: OG's shape over a segment breaks where the wheel slides, and the fixes say so. The
+    segments whose residuals exceed 1.5x the cleanest quarter's are named (by default kept, "biased");
+    left out on request, the scale comes from the slip-free ones (measured: 0.25 % -> 0.05 % off).
+    Nominal drives have none."""
+    res = simulate("drift", "suburbs", 2, duration_s=600, preset="realistic")
+    d = position_only(res, 1.0, 1.0, 2)
+    truth = res.truth.calib
+    m_ref = slip_free_scale(res, d)
+    kept = calibrate_positions([d], initial=_start(truth))                  # the default: named, kept
+    dropped = calibrate_positions([d], initial=_start(truth), drop_inconsistent=True)
+    e_kept, e_drop = (100 * abs(r.calibration.m_per_count / m_ref - 1) for r in (kept, dropped))
+    print(f"\ndrift drive: scale error kept {e_kept:.3f} %, left out {e_drop:.3f} % "
+          f"({dropped.segments_left_out} of {kept.n_segments} segments)")
+    msg = [w for w in dropped.warnings if "do not follow OG" in w]
+    assert len(msg) == 1 and "left out of the fit" in msg[0] and "sim-drift" in msg[0] and " s (" in msg[0]
+    assert any("they are kept: the result is biased" in w for w in kept.warnings) and kept.segments_left_out == 0
+    assert 2 <= dropped.segments_left_out <= kept.n_segments - CP.MIN_SEGMENTS
+    assert dropped.n_segments == kept.n_segments - dropped.segments_left_out
+    assert e_drop < 0.1 and e_drop < 0.5 * e_kept
+    assert e_drop < 2 * 100 * dropped.std["m_per_count"] / dropped.calibration.m_per_count
+    assert "do not follow OG" in dropped.summary()
+    nominal = simulate("nominal", "suburbs", 2, duration_s=600, preset="realistic")
+    rn = calibrate_positions([position_only(nominal, 1.0, 1.0, 2)], initial=_start(nominal.truth.calib),
+                             drop_inconsistent=True)
+    assert rn.segments_left_out == 0 and not any("do not follow OG" in w for w in rn.warnings)
+
+
+def test_keep_segments_of_all_is_the_same_problem(drives):
+    _, d, _ = drives[0]
+    data, _, _ = CP.position_data([d], BOREAS_M_PER_COUNT, d.calib.T_gt_wheel[2], 60.0)
+    sub = CP.keep_segments(data, np.ones(data.n_segments, bool))
+    g = np.array([1.0, 0.1, -0.2, 0.0, 0.0])
+    for a, b in ((data, sub),):
+        La, Lb = CP._init_locals(a, g), CP._init_locals(b, g)
+        assert np.allclose(CP.model(a, g, La, jac=False), CP.model(b, g, Lb, jac=False))
+    half = np.arange(data.n_segments) % 2 == 0
+    sh = CP.keep_segments(data, half)
+    assert sh.n_segments == half.sum() and len(sh.fix_xy) == int(np.isin(data.fix_seg, np.flatnonzero(half)).sum())
+    r_full = CP.model(data, g, CP._init_locals(data, g), jac=False)
+    r_half = CP.model(sh, g, CP._init_locals(sh, g), jac=False)
+    assert np.allclose(r_half, r_full[np.isin(data.fix_seg, np.flatnonzero(half))])
+
+
 def test_model_jacobian_matches_finite_differences(drives):
     _, d, _ = drives[0]
     data, _, _ = CP.position_data([d], BOREAS_M_PER_COUNT, d.calib.T_gt_wheel[2], 60.0)
@@ -358,6 +414,8 @@ def test_real_husky_bag(husky_bag, tmp_path, capsys):
     # segments disagree far more than white noise would say: the bootstrap std >> the formal one
     assert c.std["m_per_count"] > 3 * fit["std_formal"]["m_per_count"]
     assert 0.5 < fit["residual_sigma_m"] < 2.0
+    # a skid-steer slides in its turns: the segments with them do not follow OG, and the user is told
+    assert any("do not follow OG" in w and "they are kept" in w for w in fit["warnings"])
     ate = []
     for name, extra in (("with", ["--calib", str(out)]), ("without", [])):
         assert main(["-q", "og", str(husky_bag), "--out", str(tmp_path / name), "--no-plots", *args, *extra]) == 0

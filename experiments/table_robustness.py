@@ -24,6 +24,14 @@ simulator's labels per keyframe interval (pooled), per slip kind, and the fracti
 here can see), with flags on unlabelled intervals as the false alarms.
 Translation errors: the Boreas SE(2) KITTI metric (``ogfg.pipeline.evaluate``).
 
+**OG true stops** is OG's own (the paper's) bias estimator fed the simulator's true standstills instead of
+the detector's: OG / OG-true-stops (ratio of the means over seeds) is what standstill detection costs,
+OG-true-stops / OG-true what the paper's estimator (2 s window, then a 10 s low-pass during stops)
+costs even with perfect stops -- on nominal drives that estimator noise, not a corrupted bias, is the
+whole OG/OG-true gap. **bias NEES**: the smoother's mean squared gyro-bias error over its marginal
+variance (1: as uncertain as it says; below 1: pessimistic), which says whether the smoothed bias is
+at the floor its standstill information allows.
+
 Targets (checked in the last columns): OG within 10 % of OG-with-true-bias; smoothed <= 0.3 % wherever
 OG >= 1 %; smoothed <= 1.02 x OG on slip-free drives; flag F1 >= 0.9 on locked-wheel drifts and >= 0.8
 on wheel spins; <= 1 % of intervals flagged on slip-free drives.
@@ -61,19 +69,56 @@ F1_TARGET = {"locked_drift": 0.9, "hilly_locked_drift": 0.9, "wheel_spin": 0.8}
 SIGNIFICANT_MPS = 0.1    # true slip speed from which an interval counts in "F1 > 0.1 m/s" (ogfg.slip's threshold)
 
 
-def og_true_bias(drive, truth, og):
-    """OG with the true bias of the yaw rate OG integrates (levelled when OG levels the gyro)."""
+def og_with_bias(og, stamps, bias):
+    """OG's increments re-integrated with the gyro bias ``bias`` given at ``stamps`` (int64 ns)."""
     from factors import se2
     from ogfg.trajectory import Trajectory
     steps = og.steps
-    b = np.asarray(truth["gyro_bias"], float)
-    al = steps.alignment
-    b_yaw = (b @ al.R_level_imu.T)[:, 2] if al is not None and al.gyro_levelled else b[:, 2]
-    ts = np.asarray(truth["stamps"], np.int64)
-    t0 = ts[0]
-    bias = np.interp((steps.stamps - t0).astype(float), (ts - t0).astype(float), b_yaw)
-    dtheta = steps.dtheta_raw - 0.5 * (bias[:-1] + bias[1:]) * steps.dt
+    t0 = stamps[0]
+    b = np.interp((steps.stamps - t0).astype(float), (np.asarray(stamps, np.int64) - t0).astype(float), bias)
+    dtheta = steps.dtheta_raw - 0.5 * (b[:-1] + b[1:]) * steps.dt
     return Trajectory(steps.stamps, se2.accumulate_arc(steps.d, dtheta, lateral=steps.lateral), frame="wheel", world="odom")
+
+
+def true_yaw_bias(truth, og):
+    """(stamps, bias) of the yaw rate OG integrates, from the simulator's truth (levelled when OG levels
+    the gyro)."""
+    b = np.asarray(truth["gyro_bias"], float)
+    al = og.steps.alignment
+    b_yaw = (b @ al.R_level_imu.T)[:, 2] if al is not None and al.gyro_levelled else b[:, 2]
+    return np.asarray(truth["stamps"], np.int64), b_yaw
+
+
+def og_true_bias(drive, truth, og):
+    """OG with the true bias of the yaw rate OG integrates, per sample."""
+    return og_with_bias(og, *true_yaw_bias(truth, og))
+
+
+def og_true_stops(drive, og):
+    """OG's own bias estimator (the paper's: 2 s window, then the low-pass filter during stops) fed the
+    simulator's true standstills (vehicle speed and yaw rate exactly 0) instead of the detector's: what
+    OG would get if standstill detection were perfect. OG / this isolates what the detector costs."""
+    from ogfg.og import BiasParams, estimate_bias
+    tr = drive.truth
+    ts = np.asarray(tr["stamps"], np.int64)
+    still_t = (np.linalg.norm(np.asarray(tr["body_velocity"], float), axis=1) < 1e-6) & \
+              (np.abs(np.asarray(tr["yaw_rate"], float)) < 1e-9)
+    imu_t = drive.imu.stamps
+    j = np.clip(np.searchsorted(ts, imu_t), 0, len(ts) - 1)
+    w = og.steps.alignment.yaw_rate if og.steps.alignment is not None else drive.imu.yaw_rate
+    bias, _ = estimate_bias(imu_t, w, still_t[j], BiasParams())
+    return og_with_bias(og, imu_t, bias)
+
+
+def bias_nees(sm, truth):
+    """Mean over keyframes of the smoother's squared gyro-bias error over its marginal variance (1 when
+    its bias is as uncertain as it says; the bias is what limits nominal drives), or None."""
+    s = sm.block_sigma("B")
+    if s is None:
+        return None
+    ts, b = true_yaw_bias(truth, sm.og)
+    bt = np.interp((sm.stamps - ts[0]).astype(float), (ts - ts[0]).astype(float), b)
+    return float(np.mean(((sm.state.B - bt) / s[:, 0]) ** 2))
 
 
 def run_one(name, route, seed, duration):
@@ -91,17 +136,19 @@ def run_one(name, route, seed, duration):
     og = run_og(d)
     t_og = time.perf_counter() - t
     t = time.perf_counter()
-    sm = smooth(d, og=og)
+    sm = smooth(d, og=og, covariances=True)
     t_sm = time.perf_counter() - t
     err = {k: evaluate(d, tr)[3]["t_err_percent"] for k, tr in
-           (("OG", og.trajectory), ("OG true bias", og_true_bias(d, d.truth, og)), ("smoothed", sm.trajectory))}
+           (("OG", og.trajectory), ("OG true bias", og_true_bias(d, d.truth, og)),
+                                             ("OG true stops", og_true_stops(d, og)), ("smoothed", sm.trajectory))}
     lab = interval_labels(sm)
     flags = sm.slip_flags()
     fs = flag_scores(flags, lab["flag"])
     big = lab["flag"] & (np.hypot(lab["slip_long"], lab["slip_lat"]) > SIGNIFICANT_MPS)
     ks = kind_scores(sm.slip_kinds(), lab["kind"]) if "kind" in lab else {}
     row = {"scenario": name, "route": route, "seed": seed, "km": d.gt.trajectory.path_length() / 1000,
-           "OG [%]": err["OG"], "OG true bias [%]": err["OG true bias"], "smoothed [%]": err["smoothed"],
+           "OG [%]": err["OG"], "OG true bias [%]": err["OG true bias"], "OG true stops [%]": err["OG true stops"],
+           "smoothed [%]": err["smoothed"], "bias NEES": bias_nees(sm, d.truth),
            "tp": int(np.sum(flags & lab["flag"])), "n_flagged": int(flags.sum()), "n_true": int(lab["flag"].sum()),
            "tp_big": int(np.sum(flags & big)), "n_flagged_clean": int(np.sum(flags & ~lab["flag"])),
            "n_big": int(big.sum()),
@@ -123,26 +170,34 @@ def summarise(runs):
         rs = [r for r in runs if r["scenario"] == name and r["route"] == route]
         tp, nf, nt = (sum(r[k] for r in rs) for k in ("tp", "n_flagged", "n_true"))
         p, rc, f1 = (None if np.isnan(x) else x for x in prf(tp, nf, nt))
-        og, ogt, sm = (float(np.mean([r[k] for r in rs])) for k in ("OG [%]", "OG true bias [%]", "smoothed [%]"))
+        og, ogt, ogs, sm = (float(np.mean([r[k] for r in rs])) for k in
+                            ("OG [%]", "OG true bias [%]", "OG true stops [%]", "smoothed [%]"))
+        nees = [r["bias NEES"] for r in rs if r.get("bias NEES") is not None]
         slip_free = SCENARIOS[name][2]
         tpb, nb, nfc = (sum(r[k] for r in rs) for k in ("tp_big", "n_big", "n_flagged_clean"))
         f1b = prf(tpb, tpb + nfc, nb)[2] if nb else None         # flags on slip-free intervals are the false ones
         row = {"scenario": name, "route": route, "preset": SCENARIOS[name][1], "seeds": len(rs),
                "km": float(np.mean([r["km"] for r in rs])), "OG [%]": og, "OG true bias [%]": ogt,
-               "smoothed [%]": sm, "flag P": p, "flag R": rc, "flag F1": f1, "F1 > 0.1 m/s": f1b,
+               "OG true stops [%]": ogs, "smoothed [%]": sm, "bias NEES": float(np.mean(nees)) if nees else None,
+               "flag P": p, "flag R": rc, "flag F1": f1, "F1 > 0.1 m/s": f1b,
                "flagged [%]": 100 * nf / max(sum(r["n_intervals"] for r in rs), 1),
                "episodes": f"{sum(r['episodes_detected'] for r in rs)}/{sum(r['episodes'] for r in rs)}"}
         for kind in ("lock", "spin"):
             t_ = sum(r.get(f"{kind} true", 0) for r in rs)
             if t_:
                 row[f"{kind} recall"] = sum(r.get(f"{kind} tp", 0) for r in rs) / t_
-        worst_og_ratio = max(r["OG [%]"] / max(r["OG true bias [%]"], 1e-9) for r in rs)
-        checks = [f"OG/OG-true {worst_og_ratio:.2f} " + ("ok" if worst_og_ratio <= 1.10 else "MISSED")]
+        ratio = lambda a, b: max(r[a] / max(r[b], 1e-9) for r in rs)      # worst over the seeds
+        worst_og_ratio = ratio("OG [%]", "OG true bias [%]")
+        checks = [f"OG/OG-true {worst_og_ratio:.2f} " + ("ok" if worst_og_ratio <= 1.10 else "MISSED")
+                  + f" (true stops/OG-true {ogs / ogt:.2f} of means)",
+                  f"detector OG/OG-true-stops {og / ogs:.2f} of means " + ("ok" if og / ogs <= 1.10 else "MISSED")]
         if og >= 1.0:
             checks.append(f"smoothed {sm:.3f} % " + ("ok" if sm <= 0.3 else "MISSED (> 0.3 %)"))
         if slip_free:
             worst = max(r["smoothed [%]"] / max(r["OG [%]"], 1e-9) for r in rs)
-            checks.append(f"smoothed/OG worst {worst:.2f} " + ("ok" if worst <= 1.02 else "MISSED (> 1.02)"))
+            checks.append(f"smoothed/OG worst {worst:.2f} " + ("ok" if worst <= 1.02 else "MISSED (> 1.02)")
+                          + f" (mean {np.mean([r['smoothed [%]'] / r['OG [%]'] for r in rs]):.2f}; true-bias OG/OG "
+                          f"worst {ratio('OG true bias [%]', 'OG [%]'):.2f})")
             checks.append(f"flagged {row['flagged [%]']:.2f} % " + ("ok" if row["flagged [%]"] <= 1.0 else "MISSED"))
         if name in F1_TARGET and row["flag F1"] is not None:
             for lab_, v in (("F1", row["flag F1"]), ("F1>0.1", f1b)):
@@ -196,7 +251,8 @@ def main(argv=None):
                       f"{r['OG true bias [%]']:.3f} %  smoothed {r['smoothed [%]']:.3f} %  flags {r['n_flagged']} "
                       f"(true {r['n_true']}, tp {r['tp']})", flush=True)
     rows = summarise(runs)
-    cols = ["scenario", "route", "preset", "seeds", "km", "OG [%]", "OG true bias [%]", "smoothed [%]", "flag P",
+    cols = ["scenario", "route", "preset", "seeds", "km", "OG [%]", "OG true bias [%]", "OG true stops [%]",
+            "smoothed [%]", "bias NEES", "flag P",
             "flag R", "flag F1", "F1 > 0.1 m/s", "lock recall", "spin recall", "flagged [%]", "episodes", "targets"]
     md = ["# Robustness on real-vehicle physics", "",
           f"`python experiments/table_robustness.py{' --quick' if a.quick else ''} --seeds {len(seeds)} "

@@ -180,3 +180,21 @@ def test_compliance_real_finds_the_real_cars_side_slip_and_the_simulated_one(tmp
     sim = mod.lateral_regression(res.drive.gt, res.truth.calib, n_boot=100)
     true_c = np.degrees(res.truth.calib.rear_compliance)
     assert abs(sim["C [deg per m/s^2]"] - true_c) < 3 * sim["std [deg per m/s^2]"] + 0.02, (sim, true_c)
+
+
+def test_table_robustness_quick(tmp_path):
+    """The robustness table runs; its references bracket OG: perfect stops change OG by little on a
+    nominal drive, the smoother removes the locked-wheel slides, and OG's bias survives them."""
+    run_script("table_robustness", "--quick", "--out", tmp_path)
+    rows = {r["scenario"]: r for r in read_csv(tmp_path / "table_robustness.csv")}
+    assert set(rows) == {"nominal", "locked_drift", "wheel_spin", "hilly_nominal"}
+    runs = read_csv(tmp_path / "table_robustness_runs.csv")
+    assert len(runs) == 4 and all(num(r["bias NEES"]) > 0 for r in runs)
+    for name in ("nominal", "hilly_nominal"):
+        r = rows[name]
+        assert 0.7 < num(r["OG [%]"]) / num(r["OG true stops [%]"]) < 1.3
+        assert num(r["flagged [%]"]) <= 1.0
+    lock = rows["locked_drift"]
+    assert num(lock["OG [%]"]) > 1.0 and num(lock["smoothed [%]"]) < 0.3
+    assert abs(num(lock["OG [%]"]) / num(lock["OG true bias [%]"]) - 1.0) < 0.05
+    assert "detector OG/OG-true-stops" in lock["targets"]

@@ -527,7 +527,8 @@ class PositionCalibrationResult:
         return {"method": "positions (OG segments vs GT fixes)", "segment_s": self.segment_s,
                 "n_segments": self.n_segments, "n_fixes": self.n_fixes, "residual_rms_m": self.residual_rms,
                 "residual_sigma_m": self.residual_sigma, "loss": self.loss, "f_scale_m": self.f_scale,
-                "inlier_fraction": self.inlier_fraction, "std_method": self.std_method,
+                "inlier_fraction": self.inlier_fraction, "segments_left_out": self.segments_left_out,
+                "std_method": self.std_method,
                 "std_inflation": self.inflation, "std_formal": self.std_formal,
                 "gyro_scale_error": self.gyro_scale, "gyro_scale_error_std": self.gyro_scale_std,
                 "rear_compliance_rad_per_mps2": self.compliance, "rear_compliance_std": self.compliance_std,
@@ -659,7 +660,7 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
         msg += f"; those {int(bad.sum())} are left out of the fit"
         seg_rms = seg_rms[~bad]
     elif bad.any():
-        msg += ("; they are kept: the result is biased (calibrate_positions(drop_inconsistent=True) leaves them out)"
+        msg += ("; they are kept: the result is biased (--drop-slipping-segments / drop_inconsistent=True leaves them out)"
                 if not drop_inconsistent else f"; they are kept (fewer than {MIN_SEGMENTS} would remain): the result "
                 "is biased")
     if msg:

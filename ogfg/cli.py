@@ -424,7 +424,8 @@ def cmd_calibrate(args):
                             n_boot=args.n_boot or 100, block_s=args.block)
         else:
             res = calibrate_positions(drives, initial=start, segment_s=args.segment, loss=args.loss,
-                                      f_scale=args.f_scale, std_method=args.std, n_boot=args.n_boot or 200)
+                                      f_scale=args.f_scale, std_method=args.std, n_boot=args.n_boot or 200,
+                                      drop_inconsistent=args.drop_slipping_segments)
     if drives[0].encoders:       # OG's wheel of several: the wheels' entries follow it (else read back wrong)
         from .calibration_wheels import wheels_following_og
         res.calibration.wheels = wheels_following_og(drives[0], res.calibration)
@@ -504,6 +505,9 @@ def _add_calibrate_slip_parsers(sub):
     p.add_argument("--segment", type=float, default=None, metavar="S",
                    help="positions: segment length [s], each with its own alignment and gyro-bias drift (default "
                    "60, shortened down to 30 for short recordings so that there are 10 segments)")
+    p.add_argument("--drop-slipping-segments", action="store_true",
+                   help="positions: leave out the segments whose fixes OG cannot follow (wheel slip, GNSS jumps; "
+                   "always named in a warning). Helps on a car's drifts, hurts a skid-steer (its turns)")
     p.add_argument("--init", metavar="FILE", help="initial calibration (default: Boreas defaults / the bag options)")
     p.add_argument("--std", choices=["bootstrap", "formal"], default="bootstrap",
                    help="standard deviations: block bootstrap (default, honest for correlated errors) or formal")

@@ -283,6 +283,21 @@ def test_cli_boreas_folder_from_positions(tmp_path, capsys):
     assert "method" not in yaml.safe_load((tmp_path / "v.yaml").read_text())["fit"]
 
 
+def test_cli_names_slipping_segments_and_drops_them_on_request(tmp_path, capsys):
+    seq = simulate_to_folder("drift", "suburbs", 2, out=tmp_path / "sim-drift", duration_s=600, preset="realistic")
+    for extra, name in (([], "kept.yaml"), (["--drop-slipping-segments"], "dropped.yaml")):
+        assert main(["-q", "calibrate", str(seq), "--out", str(tmp_path / name), "--method", "positions",
+                     "--n-boot", "20", *extra]) == 0
+        err = capsys.readouterr().err
+        assert "do not follow OG" in err and "sim-drift" in err
+        fit = yaml.safe_load((tmp_path / name).read_text())["fit"]
+        assert any("do not follow OG" in w for w in fit["warnings"])
+        if extra:
+            assert "left out of the fit" in err and fit["segments_left_out"] >= 1
+        else:
+            assert "--drop-slipping-segments" in err and fit["segments_left_out"] == 0
+
+
 def _enu_to_geodetic(enu, origin):
     """Inverse of ``geodetic_to_enu`` by Newton iterations (sub-mm)."""
     from ogfg.readers.rosbag import geodetic_to_enu

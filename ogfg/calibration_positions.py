@@ -46,6 +46,11 @@ scale ``f_scale`` metres (default: 3 x the robust per-axis residual std of the l
 ``1.4826 median(|r|) / 1.1774 ...``, so it adapts to RTK (cm) and plain GPS (m) alike). Fixes are
 thinned to at most ``max_fix_rate_hz`` (10 Hz) first.
 
+Slip check: OG's shape is rigid over a segment unless the wheel slipped (or the fixes jumped), so a
+segment whose residual rms stands out from the recording's cleanest segments is named in a warning
+(:func:`inconsistent_segments`); ``drop_inconsistent`` refits without them (helps a car's drifts,
+hurts a skid-steer whose every turn slides: ``DEVELOPERS.md``).
+
 Standard deviations: a block bootstrap over **segments** (each segment is one block: its
 alignment and bias nuisances are its own, so blocks are independent as long as the GT errors
 decorrelate within a segment), re-solved per replicate from the solution, then made honest for the
@@ -452,7 +457,8 @@ def inconsistent_segments(data: PositionData, seg_rms, names) -> tuple[np.ndarra
     10 cm kink in a 600 m segment is 0.02 % of scale). OG's shape is rigid over a
     segment unless the wheel slipped (a locked wheel loses metres, a drift slides sideways) or the
     fixes jump (multipath); either biases the scale and lever arm by more than their std says
-    (simulated drift drives: scale 0.4-1.7 % off at a std of 0.2-0.4 %). Returns (mask (K,), message;
+    (simulated drift drives: scale 0.1-0.6 % off the slip-free distance per count, at a std of
+    0.2-0.4 %). Returns (mask (K,), message;
     empty when consistent)."""
     K = len(seg_rms)
     floor = np.zeros(K)
@@ -638,6 +644,7 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                 g, L, ok = solve(data, g, L, "huber", c, **opts)
             g, L, ok = solve(data, g, L, loss, c, **opts)
         return g, L, ok, sigma, c
+
     def fit_bounded(fit_c):
         g, L, ok, sigma, c = fit(fit_c)
         if fit_c and g[4] > 0:                  # inward: a trade-off with the lever arm, held at the bound
@@ -657,8 +664,8 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
         K = data.n_segments
         L0 = _init_locals(data, g0)
         g, L, sigma, c, fit_c = fit_bounded(fit_compliance)
-        msg += f"; those {int(bad.sum())} are left out of the fit"
-        seg_rms = seg_rms[~bad]
+        msg += f"; those {left_out} are left out of the fit"
+        seg_rms = segment_rms(data, g, L)
     elif bad.any():
         msg += ("; they are kept: the result is biased (--drop-slipping-segments / drop_inconsistent=True leaves them out)"
                 if not drop_inconsistent else f"; they are kept (fewer than {MIN_SEGMENTS} would remain): the result "

@@ -481,7 +481,7 @@ def inconsistent_segments(data: PositionData, seg_rms, names) -> tuple[np.ndarra
                   f"{seg_rms[bad].max():.2f} m per axis against {floor[bad].min():.2f}-{floor[bad].max():.2f} m on "
                   "the cleanest quarter of their recording): "
                   + ", ".join(spans) + more + ". Wheel slip (a locked or spinning wheel, a drift) or GNSS jumps "
-                  "there bias the scale and lever arm by more than their std says; calibrate on slip-free drives")
+                  "there bias the scale and lever arm by more than their std says")
 
 
 def robust_sigma(r):
@@ -664,12 +664,13 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
         K = data.n_segments
         L0 = _init_locals(data, g0)
         g, L, sigma, c, fit_c = fit_bounded(fit_compliance)
-        msg += f"; those {left_out} are left out of the fit"
+        msg += f"; those {left_out} are left out of the fit. Calibrate on slip-free drives"
         seg_rms = segment_rms(data, g, L)
     elif bad.any():
-        msg += ("; they are kept: the result is biased (--drop-slipping-segments / drop_inconsistent=True leaves them out)"
-                if not drop_inconsistent else f"; they are kept (fewer than {MIN_SEGMENTS} would remain): the result "
-                "is biased")
+        msg += ("; they are kept, so the result is biased (--drop-slipping-segments / drop_inconsistent=True leaves "
+                "them out). Calibrate on slip-free drives" if not drop_inconsistent else
+                f"; they are kept (fewer than {MIN_SEGMENTS} would remain), so the result is biased. Calibrate on "
+                "slip-free drives")
     if msg:
         warnings.append(msg)
     fit_compliance = fit_c

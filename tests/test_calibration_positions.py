@@ -180,7 +180,7 @@ def test_segments_with_wheel_slip_are_named_and_left_out():
           f"({dropped.segments_left_out} of {kept.n_segments} segments)")
     msg = [w for w in dropped.warnings if "do not follow OG" in w]
     assert len(msg) == 1 and "left out of the fit" in msg[0] and "sim-drift" in msg[0] and " s (" in msg[0]
-    assert any("they are kept: the result is biased" in w for w in kept.warnings) and kept.segments_left_out == 0
+    assert any("they are kept, so the result is biased" in w for w in kept.warnings) and kept.segments_left_out == 0
     assert 2 <= dropped.segments_left_out <= kept.n_segments - CP.MIN_SEGMENTS
     assert dropped.n_segments == kept.n_segments - dropped.segments_left_out
     assert e_drop < 0.1 and e_drop < 0.5 * e_kept

@@ -3,7 +3,8 @@ slip-aware smoother on the physics that broke v0.1 on real vehicles.
 
 Scenarios (``ogfg.sim``; every drive is simulated, then run exactly as ``ogfg og`` / ``ogfg smooth``
 would: ``run_og`` and ``smooth`` with their defaults and the drive's true calibration -- including the
-rear cornering compliance, as ``ogfg calibrate`` finds it --, nothing tuned per scenario):
+rear cornering compliance and the gyro's yaw-rate scale, as ``ogfg calibrate`` finds them --, nothing
+tuned per scenario):
 
 * ``nominal``, ``snow``, ``drift``, ``locked_drift`` (the rear wheel locks completely for 0.5-2 s in
   handbrake drifts and in straight hard braking on ice), ``wheel_spin`` (the wheel spins while the car
@@ -31,6 +32,10 @@ costs even with perfect stops -- on nominal drives that estimator noise, not a c
 whole OG/OG-true gap. **bias NEES**: the smoother's mean squared gyro-bias error over its marginal
 variance (1: as uncertain as it says; below 1: pessimistic), which says whether the smoothed bias is
 at the floor its standstill information allows.
+
+For the slip kinds the target column also gives the slip-free drives' means of the same preset and
+route: the level that IMU reaches without any slip (on the consumer MEMS gyro 0.15-0.53 % per drive),
+which bounds what removing the slip can give.
 
 Targets (checked in the last columns): OG within 10 % of OG-with-true-bias; smoothed <= 0.3 % wherever
 OG >= 1 %; smoothed <= 1.02 x OG on slip-free drives; flag F1 >= 0.9 on locked-wheel drifts and >= 0.8
@@ -166,6 +171,12 @@ def summarise(runs):
     """Means per (scenario, route) with pooled flag scores and the target checks."""
     out = []
     keys = list(dict.fromkeys((r["scenario"], r["route"]) for r in runs))
+    floor = {}          # (preset, route) -> means of the slip-free drives: what this IMU gets without slip
+    for name, route in keys:
+        if SCENARIOS[name][2]:
+            rs = [r for r in runs if r["scenario"] == name and r["route"] == route]
+            floor[(SCENARIOS[name][1], route)] = tuple(float(np.mean([r[k] for r in rs]))
+                                                       for k in ("smoothed [%]", "OG true bias [%]"))
     for name, route in keys:
         rs = [r for r in runs if r["scenario"] == name and r["route"] == route]
         tp, nf, nt = (sum(r[k] for r in rs) for k in ("tp", "n_flagged", "n_true"))
@@ -192,7 +203,10 @@ def summarise(runs):
                   + f" (true stops/OG-true {ogs / ogt:.2f} of means)",
                   f"detector OG/OG-true-stops {og / ogs:.2f} of means " + ("ok" if og / ogs <= 1.10 else "MISSED")]
         if og >= 1.0:
-            checks.append(f"smoothed {sm:.3f} % " + ("ok" if sm <= 0.3 else "MISSED (> 0.3 %)"))
+            fl = floor.get((SCENARIOS[name][1], route))
+            checks.append(f"smoothed {sm:.3f} % " + ("ok" if sm <= 0.3 else "MISSED (> 0.3 %)")
+                          + (f" (slip-free drives, same IMU and route: smoothed {fl[0]:.3f} %, true-bias OG "
+                             f"{fl[1]:.3f} %)" if fl else ""))
         if slip_free:
             worst = max(r["smoothed [%]"] / max(r["OG [%]"], 1e-9) for r in rs)
             checks.append(f"smoothed/OG worst {worst:.2f} " + ("ok" if worst <= 1.02 else "MISSED (> 1.02)")

@@ -705,7 +705,8 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                       notes=f"ogfg calibrate (GT positions): {len(drives)} recording(s) ({', '.join(names)}), {K} "
                             f"segments of ~{segment_s:.0f} s, loss {loss}, fix residual sigma {sigma:.3f} m; wheel yaw "
                             f"held (not observable); std: {method}",
-                      rear_compliance=written_compliance(float(g[4]) if fit_compliance else None, float(sd[4])))
+                      rear_compliance=written_compliance(float(g[4]) if fit_compliance else None, float(sd[4])),
+                      gyro_scale=drives[0].calib.gyro_scale)       # what OG ran with (eps is only reported)
     return PositionCalibrationResult(cal, std, std_formal, float(g[3]), float(sd[3]), float(np.sqrt(np.mean(r ** 2))),
                                      sigma, c, loss, float(segment_s), K, len(r), names, info, method,
                                      dict(zip(("m_per_count", "x", "y", "gyro_scale", "compliance"), (float(v) for v in k))),

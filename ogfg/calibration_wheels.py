@@ -339,7 +339,7 @@ def calibrate_wheels(drives: list[Drive], initial: Calibration | None = None, ge
                            "effective_track_m": track_std},
                       notes=f"ogfg calibrate: {len(names)} wheels, each by the one-wheel GT-velocity fit "
                             f"({res0.std_method}); effective track {track:.4f} m; OG's wheel from the wheels",
-                      wheels=wheels)
+                      wheels=wheels, gyro_scale=res0.calibration.gyro_scale)
     n_win = sum(r.n_windows for r in results.values())
     rms = float(np.sqrt(np.mean([r.residual_rms ** 2 for r in results.values()])))
     inl = float(np.mean([r.inlier_fraction for r in results.values()]))
@@ -610,7 +610,8 @@ def calibrate_wheels_gyro(drives: list[Drive], initial: Calibration | None = Non
                                       for n in names}, "effective_track_m": cf.track_std},
                       notes=f"ogfg calibrate --method gyro: {N} wheels, scale ratios and effective track "
                             f"{cf.track:.4f} m from the wheels and the gyro (no GT; std: {cf.method}); absolute scale "
-                            "and poses but the lateral offsets held at the initial calibration", wheels=wheels)
+                            "and poses but the lateral offsets held at the initial calibration", wheels=wheels,
+                      gyro_scale=base.gyro_scale)
     return WheelsCalibrationResult(cal, "gyro", names, std, cf.track, cf.track_std, cf.left, cf.right,
                                    geometric_track(geometric if geometric is not None else poses0),
                                    {n: float(cf.s[i] / mean_s) for i, n in enumerate(names)},

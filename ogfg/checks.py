@@ -3,7 +3,9 @@ and IMU clocks. A gyro logged in deg/s gave 84 % with no warning; an IMU clock 0
 instead of 0.86 % and thousands of slip flags. When GT is present these are measured, and the run
 is refused (``InputError`` with the measured value and the option that corrects it) or warned about:
 
-* **gyro scale** ``s``: least-squares slope (with intercept: the bias) of the gyro yaw rate on the GT
+* **gyro scale** ``s``: least-squares slope (with intercept: the bias) of the yaw rate OG integrates
+  (:func:`og_yaw_rate`: times the calibration's ``gyro_scale``, levelled on a tilted IMU -- the raw z
+  axis of a 15 deg mount reads cos(15 deg) = 3.4 % low, which the alignment already undoes) on the GT
   yaw rate over the samples where the vehicle turns (``|w_GT| > 0.05 rad/s``). Warn beyond
   ``GYRO_SCALE_WARN`` (2 %), refuse beyond ``GYRO_SCALE_REFUSE`` (20 %: wrong units, e.g. deg/s gives
   57.3, or a wrong axis);
@@ -89,20 +91,40 @@ def _at(stamps, values, q):
     return np.interp((q - t0).astype(float), (np.asarray(stamps, np.int64) - t0).astype(float), values)
 
 
-def gyro_scale(drive: Drive) -> float | None:
-    """Slope of the gyro yaw rate on the GT yaw rate while turning (None: too little turning)."""
+def og_yaw_rate(drive: Drive) -> np.ndarray:
+    """The yaw rate OG integrates, at the IMU stamps [rad/s, bias included]: the gyro times the
+    calibration's ``gyro_scale``, levelled by the IMU alignment on a tilted IMU (its z axis alone
+    would see cos(tilt) of the yaw rate, 3.4 % low at 15 deg)."""
+    from .og import BiasParams, bias_and_standstill
+    return bias_and_standstill(drive, BiasParams())[2].yaw_rate
+
+
+def turning_rates(drive: Drive, yaw_rate=None):
+    """(grid stamps, GT yaw rate, gyro yaw rate) on a common grid where the GT turns (|rate| > TURNING),
+    ``yaw_rate`` at the IMU stamps (default the gyro z axis as logged); None: no usable GT or fewer
+    than 100 turning samples."""
     if not _gt_usable(drive):
         return None
     g = _grid(drive, drive.imu.stamps, drive.gt.stamps)
     if len(g) < 100:
         return None
     w_gt = _at(drive.gt.stamps, drive.gt.yaw_rate, g)
-    w = _at(drive.imu.stamps, drive.imu.yaw_rate, g)
+    w = _at(drive.imu.stamps, drive.imu.yaw_rate if yaw_rate is None else yaw_rate, g)
     turn = np.abs(w_gt) > TURNING
     if turn.sum() < 100:
         return None
-    A = np.column_stack([w_gt[turn], np.ones(int(turn.sum()))])
-    return float(np.linalg.lstsq(A, w[turn], rcond=None)[0][0])
+    return g[turn], w_gt[turn], w[turn]
+
+
+def gyro_scale(drive: Drive, yaw_rate=None) -> float | None:
+    """Slope of the gyro yaw rate (``yaw_rate`` at the IMU stamps, default the z axis as logged) on the
+    GT yaw rate while turning, with an offset (the bias) (None: too little turning)."""
+    tr = turning_rates(drive, yaw_rate)
+    if tr is None:
+        return None
+    _, w_gt, w = tr
+    A = np.column_stack([w_gt, np.ones(len(w_gt))])
+    return float(np.linalg.lstsq(A, w, rcond=None)[0][0])
 
 
 def imu_lag(drive: Drive) -> float | None:
@@ -153,7 +175,8 @@ def check_drive(drive: Drive) -> tuple[dict, list[str]]:
     if not _gt_usable(drive):
         return {}, ["ground truth without yaw rate / velocities (positions only): gyro scale and sensor clocks "
                     "not checked against it"]
-    vals = {"gyro_scale": gyro_scale(drive), "imu_lag_s": imu_lag(drive), "encoder_lag_s": encoder_lag(drive)}
+    vals = {"gyro_scale": gyro_scale(drive, og_yaw_rate(drive)), "imu_lag_s": imu_lag(drive),
+            "encoder_lag_s": encoder_lag(drive)}
     dy = wheel_yaw_error(drive.gt, drive.calib)
     vals["wheel_yaw_error_deg"] = None if dy is None else float(np.degrees(dy))
     warns = []

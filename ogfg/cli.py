@@ -185,7 +185,8 @@ def _sources(drive, extra: dict | None = None) -> dict:
                                     f"; radar x {c.T_gt_radar[0]:+.4f} m, y {c.T_gt_radar[1]:+.4f} m, "
                                     f"yaw {np.degrees(c.T_gt_radar[2]):+.3f} deg")
                                  + (f"; rear cornering compliance {np.degrees(c.rear_compliance):+.3f} deg per m/s^2 "
-                                    "(side slip in turns)" if c.rear_compliance else "; rigid tyres"))
+                                    "(side slip in turns)" if c.rear_compliance else "; rigid tyres")
+                                 + (f"; gyro scale x{c.gyro_scale:.6f}" if c.gyro_scale != 1.0 else ""))
     return src
 
 

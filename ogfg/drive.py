@@ -15,6 +15,11 @@ Frames and units (see also the README's "Conventions" section):
   moves sideways at ``C u^2 omega`` (u its speed, omega the yaw rate; C < 0: out of the turn), which
   OG and the preintegration add to every step as the lateral displacement ``C u omega d``
   (``OdometrySteps.lateral``). ``ogfg calibrate`` fits it (both methods); with C = 0 OG is the paper's.
+* ``Calibration.gyro_scale`` (default 1): the gyro's scale-factor correction. OG (and so the smoother and
+  every calibration run through OG) integrates ``gyro_scale`` x the logged gyro (all axes, before the
+  bias, standstill and the IMU alignment), so the yaw rate it integrates about the vehicle's vertical
+  matches the true one (a MEMS gyro is 0.1-0.5 % off). ``ogfg calibrate`` measures it against the GT
+  yaw rate and writes it when it is significant; with 1 OG is the paper's.
 * Encoder counts are cumulative and already unwrapped (no roll-over), int64;
   ``m_per_count`` converts them to metres travelled by the wheel (forward positive). Readers of
   other wheel measurements (wheel angle, wheel speed, odometry twist) express them as counts of a
@@ -196,8 +201,14 @@ class Calibration:
     notes: str = ""
     wheels: dict = field(default_factory=dict)
     rear_compliance: float = 0.0      # rad per m/s^2 (module docstring); 0: rigid tyres
+    gyro_scale: float = 1.0           # gyro scale-factor correction (module docstring); 1: as logged
 
     def __post_init__(self):
+        self.gyro_scale = float(self.gyro_scale)
+        if not (np.isfinite(self.gyro_scale) and 0.8 < self.gyro_scale < 1.25):
+            raise ValueError(f"Calibration: gyro_scale = {self.gyro_scale} is not a scale-factor correction "
+                             "(expected 0.8 .. 1.25; MEMS gyros are within 1 %; a unit error such as deg/s is "
+                             "corrected with --gyro-scale, not here)")
         self.rear_compliance = float(self.rear_compliance)
         if not (np.isfinite(self.rear_compliance) and abs(self.rear_compliance) < np.radians(5.0)):
             raise ValueError(f"Calibration: rear_compliance = {self.rear_compliance} rad per m/s^2 is not a "
@@ -222,6 +233,8 @@ class Calibration:
             d["wheels"] = {k: w.to_dict() for k, w in self.wheels.items()}
         if self.rear_compliance:
             d["rear_compliance"] = self.rear_compliance
+        if self.gyro_scale != 1.0:
+            d["gyro_scale"] = self.gyro_scale
         if self.std:
             d["std"] = self.std
         if self.notes:
@@ -262,8 +275,12 @@ class Calibration:
             raise ValueError(f"{source}: rear_compliance is not a number (rad per m/s^2): "
                              f"{d['rear_compliance']!r}") from None
         try:
+            gs = float(d.get("gyro_scale", 1.0))
+        except (TypeError, ValueError):
+            raise ValueError(f"{source}: gyro_scale is not a number: {d['gyro_scale']!r}") from None
+        try:
             return cls(mpc, pose("wheel"), pose("radar") if "radar" in d else None,
-                       dict(d.get("std", {})), str(d.get("notes", "")), wheels, comp)
+                       dict(d.get("std", {})), str(d.get("notes", "")), wheels, comp, gs)
         except ValueError as e:
             raise ValueError(f"{source}: {e}") from None
 

@@ -11,6 +11,7 @@ cumulative encoder count and the gyro rate are linearly interpolated, so
   with a calibrated rear cornering compliance C (``Calibration.rear_compliance``, rad per m/s^2;
   default 0) the wheel also slides sideways by ``l_k = C u_k omega_k d_k`` (``u_k = d_k / dt_k``,
   ``omega_k = dtheta_k / dt_k``; :attr:`OdometrySteps.lateral`): non-rigid tyres in turns.
+The gyro is first multiplied by ``Calibration.gyro_scale`` (default 1: as logged, the paper's).
 
 The pose is the **wheel frame** (x along the rolling direction) in an odometry frame equal to the
 wheel frame at the first stamp. Gyro bias ``b``: initialised from the mean gyro over the first
@@ -26,6 +27,7 @@ gravity-free IMU aligned with the vehicle, genuine stops) this is the paper's es
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -169,6 +171,8 @@ def bias_and_standstill(drive: Drive, params: BiasParams) -> tuple[np.ndarray, S
     order the module docstring gives (pass 1, alignment, pass 2). Returns (bias, standstill,
     alignment, warnings)."""
     enc, imu, p = drive.encoder, drive.imu, params.standstill
+    if drive.calib.gyro_scale != 1.0:                 # the calibration's scale-factor correction, first
+        imu = dataclasses.replace(imu, gyro=imu.gyro * drive.calib.gyro_scale)
     mpc = drive.calib.m_per_count
     first = SS.detect(enc.stamps, enc.counts, mpc, imu.stamps, imu.yaw_rate, p)
     al = align_imu(imu, enc.stamps, enc.counts, mpc, drive.calib.T_gt_wheel, first.mask, params.imu,

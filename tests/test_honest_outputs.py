@@ -101,3 +101,26 @@ def test_consistency_warnings_speak_up():
                              (None, None, "gt", {"t_err_percent": 1.76}), m)
     assert any("worse than OG" in x and "1.760 % vs 0.730 %" in x for x in w)
     assert any("overconfident" in x for x in w)
+
+
+def _tilted(scale_z, tilt_deg, seed=3, scenario="nominal"):
+    """A consumer-preset drive whose gravity-including IMU is mounted ``tilt_deg`` nose-up, its gyro
+    scale-factor error ``scale_z`` on the vertical axis only (no other scale or axis errors)."""
+    from ogfg.sim.presets import preset_fields
+    imu = dataclasses.replace(preset_fields("consumer")["imu"], gyro_scale=(0.0, 0.0, scale_z), gyro_scale_sigma=0.0,
+                              gyro_misalignment_sigma=0.0, mount_rpy=(np.radians(tilt_deg), 0.0, 0.0))
+    return simulate(scenario, "suburbs", seed=seed, duration_s=300, preset="consumer", imu=imu)
+
+
+def test_gyro_scale_is_measured_on_the_yaw_rate_og_integrates():
+    """A tilted IMU's z axis sees cos(tilt) of the yaw rate; OG levels the gyro (ogfg.imu_alignment), so
+    the scale that matters -- and that --gyro-scale / the calibration correct -- is the levelled one.
+    On the raw z axis a 15 deg mount reads 3.4 % low and would be 'corrected' twice."""
+    d = _tilted(0.0, 15.0).drive
+    vals, warns = checks.check_drive(d)
+    assert abs(vals["gyro_scale"] - 1) < 0.001 and not any("gyro scale" in w for w in warns)
+    res = _tilted(0.005, 6.0)
+    assert res.truth.calib.gyro_scale == pytest.approx(1 / 1.005)        # the simulator's truth undoes it
+    assert checks.check_drive(res.drive)[0]["gyro_scale"] == pytest.approx(1.0, abs=0.001)
+    raw = dataclasses.replace(res.drive, calib=dataclasses.replace(res.drive.calib, gyro_scale=1.0))
+    assert checks.check_drive(raw)[0]["gyro_scale"] == pytest.approx(1.005, abs=0.001)

@@ -300,7 +300,8 @@ def read_csv_drive(path, columns=None, calib=None, og_wheel=None, max_gap_s: flo
     cal = Calibration(mpc, pose, cal_in.T_gt_radar if cal_in is not None else None,
                       notes=f"column map {mp.name}: OG's wheel {enc.name}, pose: {pose_src}",
                       wheels=dict(wcal) if encoders else {},
-                      rear_compliance=cal_in.rear_compliance if cal_in is not None else 0.0)
+                      rear_compliance=cal_in.rear_compliance if cal_in is not None else 0.0,
+                      gyro_scale=cal_in.gyro_scale if cal_in is not None else 1.0)
     sources["calibration"] = f"column map {mp.name}" + (f" + {calib}" if calib is not None else "")
     meta.update({"repairs": repairs, "warnings": notes})
     drive = Drive(enc, imu, cal, gt, sequence=str(m.get("sequence") or (p.stem if p.is_file() else p.name)),

@@ -1033,7 +1033,8 @@ def read_rosbag(path, config=None, calib=None, **options) -> Drive:
     calib_obj = Calibration(mpc, pose, cal_in.T_gt_radar if cal_in is not None else None,
                             std=dict(cal_in.std) if cal_in is not None else {},
                             notes=f"bag {mode}: m_per_count = {mpc_src}; wheel pose: {pose_src}", wheels=wcal,
-                            rear_compliance=cal_in.rear_compliance if cal_in is not None else 0.0)
+                            rear_compliance=cal_in.rear_compliance if cal_in is not None else 0.0,
+                            gyro_scale=cal_in.gyro_scale if cal_in is not None else 1.0)
     sources["calibration"] = f"m_per_count: {mpc_src}; wheel pose: {pose_src}"
 
     drive = Drive(encoder=enc, imu=imu, calib=calib_obj, gt=gt,

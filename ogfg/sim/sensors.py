@@ -235,7 +235,8 @@ def vibration(rng, speed, dt, p: VibrationParams):
 
 
 def imu_measurements(rng, w_true, f_true, dt, p: ImuParams, rng_err=None, rng_vib=None, speed=None):
-    """(gyro (N,3), accel (N,3), gyro_bias (N,3), accel_bias (N,3)) in the IMU frame; inputs: the
+    """(gyro (N,3), accel (N,3), gyro_bias (N,3), accel_bias (N,3), M) in the IMU frame, M the gyro's
+    sensitivity matrix in the level frame (None: ideal; ``M[2, 2]`` scales the yaw rate); inputs: the
     true body rate (N, 3) and specific force (N, 3) of the GT frame (gravity included or not: the
     caller decides, see ``ImuParams.gravity``), the vehicle speed (N,) for vibration. The options'
     random numbers come from ``rng_err`` (scale, misalignment) and ``rng_vib`` (vibration), so the
@@ -256,7 +257,7 @@ def imu_measurements(rng, w_true, f_true, dt, p: ImuParams, rng_err=None, rng_vi
         from .vehicle import rpy_matrix
         C = rpy_matrix(p.mount_rpy)                  # C_gt_imu; v_imu = C^T v_level (row-wise v @ C)
         gyro, accel, bg, ba = gyro @ C, accel @ C, bg @ C, ba @ C
-    return gyro, accel, bg, ba
+    return gyro, accel, bg, ba, M
 
 
 def jittered_stamps(rng, t_start_ns, t_end_ns, rate_hz, jitter_s, offset_s=0.0, unit_ns=1):

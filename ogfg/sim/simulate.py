@@ -356,7 +356,8 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
 
     # IMU (the GT stamps, late by time_offset_s)
     f_true = g3.a_body + G0 * g3.C[:, 2, :] if cfg.imu.gravity else g3.a_body       # C^T [0, 0, g] = g C[2, :]
-    gyro, accel, bg, ba = imu_measurements(r_imu, g3.w_body, f_true, dt, cfg.imu, r_imu_err, r_vib, np.abs(ps.u))
+    gyro, accel, bg, ba, M_gyro = imu_measurements(r_imu, g3.w_body, f_true, dt, cfg.imu, r_imu_err, r_vib,
+                                                   np.abs(ps.u))
     gravity_imu = G0 * g3.C[:, 2, :]
     if cfg.imu.mounted:
         gravity_imu = gravity_imu @ rpy_matrix(cfg.imu.mount_rpy)
@@ -419,7 +420,8 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
     calib = Calibration(mpc, tuple(cfg.vehicle.T_gt_wheel) if multi is None else multi["og_calib"].T_gt_wheel,
                         T_gt_radar, notes=f"TRUE calibration of the simulated vehicle (seed {cfg.seed})",
                         wheels={} if multi is None else multi["calib"],
-                        rear_compliance=-float(cfg.vehicle.rear_compliance))    # the estimators' sign (VehicleParams)
+                        rear_compliance=-float(cfg.vehicle.rear_compliance),    # the estimators' sign (VehicleParams)
+                        gyro_scale=1.0 if M_gyro is None else 1.0 / float(M_gyro[2, 2]))  # undoes the yaw-rate scale
     radar = sample_gt(t_rel, g3, mo.omega, rt.origin_en, radar_st, rt.t0_ns)
     lidar = sample_gt(t_rel, g3, mo.omega, rt.origin_en, lidar_st, rt.t0_ns)
     if cfg.flat:

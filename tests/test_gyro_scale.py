@@ -1,0 +1,98 @@
+"""The gyro's scale-factor correction (``Calibration.gyro_scale``): a MEMS gyro is 0.1-0.5 % off, which
+costs ~0.25 % translation error on a drive with turns (consumer preset). ``ogfg calibrate`` measures it
+on the yaw rate OG integrates against the GT yaw rate and writes it when significant; OG applies it
+first (so the smoother and every calibration see it); 1 is the paper's OG."""
+import dataclasses
+
+import numpy as np
+import pytest
+import yaml
+
+from ogfg.calibration import calibrate, fit_gyro_scale
+from ogfg.cli import main
+from ogfg.drive import Calibration
+from ogfg.og import run_og
+from ogfg.pipeline import evaluate
+from ogfg.sim import simulate, simulate_to_folder
+from ogfg.sim.presets import preset_fields
+
+SCALE_Z = 0.005           # the simulated gyro's vertical scale-factor error
+
+
+def consumer_imu(scale_z=SCALE_Z):
+    """The consumer preset's IMU with one known scale error on the vertical axis and none else."""
+    return dataclasses.replace(preset_fields("consumer")["imu"], gyro_scale=(0.0, 0.0, scale_z), gyro_scale_sigma=0.0,
+                               gyro_misalignment_sigma=0.0)
+
+
+def as_logged(drive):
+    """The drive with its calibration's gyro_scale reset to 1 (what a reader without a calibration gives)."""
+    return dataclasses.replace(drive, calib=dataclasses.replace(drive.calib, gyro_scale=1.0))
+
+
+@pytest.fixture(scope="module")
+def consumer():
+    return [simulate("nominal", "suburbs", seed, duration_s=400, preset="consumer", imu=consumer_imu()) for seed in (11, 12)]
+
+
+def test_calibration_file_round_trip_and_bad_values(tmp_path):
+    c = Calibration(gyro_scale=1.004)
+    assert Calibration.from_dict(c.to_dict()).gyro_scale == 1.004
+    assert "gyro_scale" not in Calibration().to_dict()                  # 1: as logged, not written
+    p = c.save(tmp_path / "c.yaml")
+    assert Calibration.load(p).gyro_scale == 1.004
+    for bad, match in ((0.5, "not a scale-factor correction"), (57.3, "deg/s"), (float("nan"), "0.8 .. 1.25")):
+        with pytest.raises(ValueError, match=match):
+            Calibration(gyro_scale=bad)
+    d = {**Calibration().to_dict(), "gyro_scale": "fast"}
+    with pytest.raises(ValueError, match="my.yaml: gyro_scale is not a number"):
+        Calibration.from_dict(d, "my.yaml")
+
+
+def test_og_integrates_the_corrected_gyro(consumer):
+    d = consumer[0].drive
+    scaled = dataclasses.replace(as_logged(d), imu=dataclasses.replace(d.imu, gyro=d.imu.gyro * d.calib.gyro_scale))
+    a, b = run_og(d), run_og(scaled)
+    assert np.allclose(a.trajectory.poses, b.trajectory.poses, atol=1e-9)
+    assert not np.allclose(run_og(as_logged(d)).trajectory.poses, a.trajectory.poses, atol=1e-3)
+
+
+def test_calibrate_measures_and_writes_the_gyro_scale(consumer):
+    res = calibrate([as_logged(consumer[0].drive)], n_boot=20)
+    s, std, k = res.gyro_scale_fit
+    assert k >= 5 and 0 < std < 1e-3
+    assert abs(s - (1 + SCALE_Z)) < max(2 * std, 3e-4)
+    assert res.calibration.gyro_scale == pytest.approx(1 / s)
+    assert "gyro yaw-rate scale" in res.summary() and "written as gyro_scale" in res.summary()
+    # a gyro without scale error (the default preset): the measurement is not significant, 1 is kept
+    clean = calibrate([simulate("nominal", "suburbs", 13, duration_s=300).drive], n_boot=20)
+    assert clean.calibration.gyro_scale == 1.0 and "not significant" in clean.summary()
+    assert abs(clean.gyro_scale_fit[0] - 1) < 3 * clean.gyro_scale_fit[1] + 1e-4
+
+
+def test_the_written_scale_improves_og_on_an_unseen_drive(consumer):
+    """Calibrated on one drive, applied to another of the same vehicle: the turns' heading error goes."""
+    cal = calibrate([as_logged(consumer[0].drive)], n_boot=20).calibration
+    d = as_logged(consumer[1].drive)
+    with_cal = dataclasses.replace(d, calib=dataclasses.replace(d.calib, gyro_scale=cal.gyro_scale))
+    e_raw, e_cal = (evaluate(x, run_og(x).trajectory)[3]["t_err_percent"] for x in (d, with_cal))
+    print(f"\nunseen consumer drive: OG {e_raw:.3f} % as logged, {e_cal:.3f} % with gyro_scale {cal.gyro_scale:.5f}")
+    assert e_cal < 0.8 * e_raw
+
+
+def test_fit_needs_gt_yaw_rates():
+    d = simulate("nominal", "suburbs", 14, duration_s=120).drive
+    assert fit_gyro_scale([dataclasses.replace(d, gt=None)]) is None
+
+
+def test_cli_calibrate_writes_it_and_og_names_it(tmp_path, capsys):
+    seq = simulate_to_folder("nominal", "suburbs", 15, out=tmp_path / "sim-15", duration_s=400, preset="consumer",
+                             imu=consumer_imu())
+    out = tmp_path / "c.yaml"
+    assert main(["-q", "calibrate", str(seq), "--out", str(out), "--n-boot", "20"]) == 0
+    assert "written as gyro_scale" in capsys.readouterr().out
+    written = yaml.safe_load(out.read_text())
+    assert written["gyro_scale"] == pytest.approx(1 / (1 + SCALE_Z), abs=5e-4)
+    assert written["fit"]["gyro_yaw_rate_scale"]["blocks"] >= 5
+    assert main(["-q", "og", str(seq), "--calib", str(out), "--out", str(tmp_path / "og"), "--no-plots"]) == 0
+    assert f"gyro scale x{written['gyro_scale']:.6f}" in (tmp_path / "og" / "report.html").read_text()

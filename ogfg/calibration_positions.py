@@ -66,7 +66,8 @@ import numpy as np
 from factors import se2
 
 from .arrays import run_starts
-from .calibration import block_variance_shares, calibration_errors, compliance_line, honest_std, written_compliance
+from .calibration import (block_variance_shares, calibration_errors, compliance_line, honest_std, written_compliance,
+                          written_gyro_scale)
 from .drive import Calibration, Drive
 from .errors import InputError
 
@@ -522,6 +523,7 @@ class PositionCalibrationResult:
     compliance_std: float | None = None
     segment_rms: np.ndarray | None = None      # (K,) per-axis fix residual rms of each fitted segment [m]
     segments_left_out: int = 0                 # segments inconsistent with the fixes (slip), left out of the fit
+    initial_gyro_scale: float = 1.0            # the gyro_scale OG ran with (eps is relative to it)
 
     @property
     def antenna_in_wheel(self) -> tuple:
@@ -556,7 +558,9 @@ class PositionCalibrationResult:
                  f"(formal {100 * sf['x']:.1f} / {100 * sf['y']:.1f} cm); GT origin (antenna) in the wheel frame "
                  f"({ax:+.3f}, {ay:+.3f}) m",
                  f"  wheel yaw {np.degrees(yaw):.3f} deg: not observable from positions, held at the initial value",
-                 f"  gyro scale error {100 * self.gyro_scale:+.3f} % +- {100 * self.gyro_scale_std:.3f} % (nuisance)",
+                 f"  gyro scale error {100 * self.gyro_scale:+.3f} % +- {100 * self.gyro_scale_std:.3f} % ("
+                 + (f"written as gyro_scale {c.gyro_scale:.6f}: OG and the smoother use it)"
+                    if c.gyro_scale != self.initial_gyro_scale else "not significant: gyro_scale kept)"),
                  *compliance_line(self.compliance, self.compliance_std or 0.0, self.calibration.rear_compliance),
                  f"  fix residuals: rms {self.residual_rms:.3f} m, robust sigma {self.residual_sigma:.3f} m per axis   "
                  f"[std: {self.std_method}]"]
@@ -706,11 +710,12 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                             f"segments of ~{segment_s:.0f} s, loss {loss}, fix residual sigma {sigma:.3f} m; wheel yaw "
                             f"held (not observable); std: {method}",
                       rear_compliance=written_compliance(float(g[4]) if fit_compliance else None, float(sd[4])),
-                      gyro_scale=drives[0].calib.gyro_scale)       # what OG ran with (eps is only reported)
+                      gyro_scale=written_gyro_scale(drives[0].calib.gyro_scale, (1.0 / (1.0 + float(g[3])),
+                                                                                 float(sd[3]), K)))
     return PositionCalibrationResult(cal, std, std_formal, float(g[3]), float(sd[3]), float(np.sqrt(np.mean(r ** 2))),
                                      sigma, c, loss, float(segment_s), K, len(r), names, info, method,
                                      dict(zip(("m_per_count", "x", "y", "gyro_scale", "compliance"), (float(v) for v in k))),
                                      float(np.mean(rn < c)), init, warnings, reps,
                                      compliance=float(g[4]) if fit_compliance else None,
                                      compliance_std=float(sd[4]) if fit_compliance else None, segment_rms=seg_rms,
-                                     segments_left_out=left_out)
+                                     segments_left_out=left_out, initial_gyro_scale=drives[0].calib.gyro_scale)

@@ -96,3 +96,16 @@ def test_cli_calibrate_writes_it_and_og_names_it(tmp_path, capsys):
     assert written["fit"]["gyro_yaw_rate_scale"]["blocks"] >= 5
     assert main(["-q", "og", str(seq), "--calib", str(out), "--out", str(tmp_path / "og"), "--no-plots"]) == 0
     assert f"gyro scale x{written['gyro_scale']:.6f}" in (tmp_path / "og" / "report.html").read_text()
+
+
+def test_position_calibration_writes_a_significant_gyro_scale():
+    """GNSS fixes only (no GT yaw rate): the position fit's gyro-scale nuisance eps is written when beyond
+    2 std (its std is ~3x pessimistic on consumer drives, so a written value is a safe one)."""
+    from ogfg.calibration_positions import calibrate_positions
+    from test_calibration_positions import _start, position_only
+    res = simulate("nominal", "suburbs", 16, duration_s=900, preset="consumer", imu=consumer_imu(0.01))
+    d = as_logged(position_only(res, 0.5, 1.0, 16))
+    r = calibrate_positions([d], initial=dataclasses.replace(_start(res.truth.calib), m_per_count=res.truth.calib.m_per_count))
+    assert abs(r.gyro_scale) >= 2 * r.gyro_scale_std
+    assert r.calibration.gyro_scale == pytest.approx(1 / 1.01, abs=3e-3)
+    assert "written as gyro_scale" in r.summary()

@@ -8,7 +8,7 @@ calibrations per drive:
 * **true**: the simulated vehicle's true calibration (isolates what the physics does to OG);
 * **user**: what a user has: ``ogfg.calibration.calibrate`` (defaults) on *another* drive of the same
   car on the same route (seed + 1000; another day: its own draw of the rolling radius, its own GT
-  noise), applied to this one -- twice: **user rigid** without its fitted cornering compliance (the
+  noise; the same gyro, ``ImuParams.hardware_seed``), applied to this one -- twice: **user rigid** without its fitted cornering compliance (the
   paper's OG with rigid tyres: what real Boreas OG is) and **user** with it
   (``Calibration.rear_compliance``: OG adds the wheel's side slip in turns).
 
@@ -85,6 +85,7 @@ def og_error(drive, calib=None):
 def run_config(label, cfg: SimConfig, route, seeds, duration):
     rows = []
     for seed in seeds:                        # a loop per simulated drive
+        cfg = dataclasses.replace(cfg, imu=dataclasses.replace(cfg.imu, hardware_seed=seed))   # one gyro per car
         res = simulate("nominal", route, seed, duration_s=duration, config=cfg)
         cal_drive = simulate("nominal", route, seed + CAL_SEED_OFFSET, duration_s=duration, config=cfg).drive
         user = calibrate([cal_drive], std_method="formal").calibration

@@ -109,3 +109,15 @@ def test_position_calibration_writes_a_significant_gyro_scale():
     assert abs(r.gyro_scale) >= 2 * r.gyro_scale_std
     assert r.calibration.gyro_scale == pytest.approx(1 / 1.01, abs=3e-3)
     assert "written as gyro_scale" in r.summary()
+
+
+def test_one_physical_gyro_over_several_drives():
+    """``ImuParams.hardware_seed``: the scale errors belong to the IMU, not to the drive (a car keeps its
+    gyro from day to day); without it every seed draws its own. With the drive's own seed it changes
+    nothing."""
+    imu = dataclasses.replace(preset_fields("consumer")["imu"], hardware_seed=21)
+    a, b = (simulate("nominal", "suburbs", s, duration_s=60, preset="consumer", imu=imu).truth.calib.gyro_scale
+            for s in (21, 22))
+    c = simulate("nominal", "suburbs", 22, duration_s=60, preset="consumer").truth.calib.gyro_scale
+    d = simulate("nominal", "suburbs", 21, duration_s=60, preset="consumer").truth.calib.gyro_scale
+    assert a == b and a == d and c != a

@@ -119,6 +119,8 @@ class ImuParams:
     gyro_scale: tuple | None = None              # fixed scale-factor errors [x, y, z] (relative)
     gyro_scale_sigma: float = 0.0                # else drawn N(0, sigma) per axis
     gyro_misalignment_sigma: float = 0.0         # rad, off-diagonal sensitivity terms N(0, sigma)
+    hardware_seed: int | None = None             # draw the scale / misalignment from this seed (one physical
+                                                 # IMU over several drives); None: from the drive's seed
     mount_rpy: tuple = (0.0, 0.0, 0.0)           # rad: the IMU's axes in the GT frame
     vibration: VibrationParams | None = None
     time_offset_s: float = 0.0                   # the IMU stamps are late by this

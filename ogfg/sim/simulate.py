@@ -356,6 +356,8 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
 
     # IMU (the GT stamps, late by time_offset_s)
     f_true = g3.a_body + G0 * g3.C[:, 2, :] if cfg.imu.gravity else g3.a_body       # C^T [0, 0, g] = g C[2, :]
+    if cfg.imu.hardware_seed is not None:     # the same physical gyro as other drives with this seed
+        r_imu_err = np.random.default_rng(np.random.SeedSequence(int(cfg.imu.hardware_seed)).spawn(8)[7])
     gyro, accel, bg, ba, M_gyro = imu_measurements(r_imu, g3.w_body, f_true, dt, cfg.imu, r_imu_err, r_vib,
                                                    np.abs(ps.u))
     gravity_imu = G0 * g3.C[:, 2, :]

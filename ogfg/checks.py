@@ -6,8 +6,9 @@ is refused (``InputError`` with the measured value and the option that corrects 
 * **gyro scale** ``s``: least-squares slope (with intercept: the bias) of the yaw rate OG integrates
   (:func:`og_yaw_rate`: times the calibration's ``gyro_scale``, levelled on a tilted IMU -- the raw z
   axis of a 15 deg mount reads cos(15 deg) = 3.4 % low, which the alignment already undoes) on the GT
-  yaw rate over the samples where the vehicle turns (``|w_GT| > 0.05 rad/s``). Warn beyond
-  ``GYRO_SCALE_WARN`` (2 %), refuse beyond ``GYRO_SCALE_REFUSE`` (20 %: wrong units, e.g. deg/s gives
+  yaw rate over the samples where the vehicle turns (``|w_GT| > 0.05 rad/s``), the IMU clock first
+  aligned by the measured lag (20 ms tilts the slope by ~0.3 %). Warn beyond ``GYRO_SCALE_WARN``
+  (0.3 %: a MEMS gyro's scale error costs ~0.4 % per 1 %, and ``ogfg calibrate`` corrects it), refuse beyond ``GYRO_SCALE_REFUSE`` (20 %: wrong units, e.g. deg/s gives
   57.3, or a wrong axis);
 * **clocks**: the lag maximising the correlation of the gyro yaw rate with the GT yaw rate (IMU), and
   of the wheel speed with the GT speed of the wheel point (encoder), on a 100 Hz grid (10 ms
@@ -34,7 +35,7 @@ import numpy as np
 from .drive import Drive
 from .errors import InputError
 
-GYRO_SCALE_WARN = 0.02
+GYRO_SCALE_WARN = 0.003
 GYRO_SCALE_REFUSE = 0.2
 CLOCK_WARN_S = 0.02
 CLOCK_REFUSE_S = 0.1
@@ -175,7 +176,9 @@ def check_drive(drive: Drive) -> tuple[dict, list[str]]:
     if not _gt_usable(drive):
         return {}, ["ground truth without yaw rate / velocities (positions only): gyro scale and sensor clocks "
                     "not checked against it"]
-    vals = {"gyro_scale": gyro_scale(drive, og_yaw_rate(drive)), "imu_lag_s": imu_lag(drive),
+    lag = imu_lag(drive)
+    synced = apply_corrections(drive, imu_time_offset_s=lag) if lag else drive    # a lag tilts the slope
+    vals = {"gyro_scale": gyro_scale(synced, og_yaw_rate(synced)), "imu_lag_s": lag,
             "encoder_lag_s": encoder_lag(drive)}
     dy = wheel_yaw_error(drive.gt, drive.calib)
     vals["wheel_yaw_error_deg"] = None if dy is None else float(np.degrees(dy))
@@ -193,7 +196,8 @@ def check_drive(drive: Drive) -> tuple[dict, list[str]]:
                          f"{hint}; pass --gyro-scale {1 / s:.6g} to correct it")
     if s is not None and abs(s - 1) > GYRO_SCALE_WARN:
         warns.append(f"gyro scale {s:.4f} against the GT yaw rate ({100 * (s - 1):+.2f} %): a scale-factor error "
-                     f"or a tilted gyro; --gyro-scale {1 / s:.6g} corrects it")
+                     f"(~0.4 % translation error per 1 % on simulated drives with turns); ogfg calibrate writes "
+                     f"the correction (gyro_scale), --gyro-scale {1 / s:.6g} applies it to one run")
     for key, what, opt, src in (("imu_lag_s", "IMU", "--imu-time-offset", drive.imu.source),
                                 ("encoder_lag_s", "encoder", "--encoder-time-offset", drive.encoder.source)):
         lag = vals[key]

@@ -121,3 +121,13 @@ def test_one_physical_gyro_over_several_drives():
     c = simulate("nominal", "suburbs", 22, duration_s=60, preset="consumer").truth.calib.gyro_scale
     d = simulate("nominal", "suburbs", 21, duration_s=60, preset="consumer").truth.calib.gyro_scale
     assert a == b and a == d and c != a
+
+
+def test_the_run_check_warns_of_an_uncalibrated_gyro_scale(consumer):
+    """With GT, ``ogfg og`` / ``smooth`` measure the scale (IMU clock aligned first) and warn beyond 0.3 %."""
+    from ogfg import checks
+    vals, warns = checks.check_drive(as_logged(consumer[0].drive))
+    assert vals["gyro_scale"] == pytest.approx(1 + SCALE_Z, abs=5e-4)
+    assert any("gyro scale 1.00" in w and "ogfg calibrate writes" in w for w in warns)
+    vals, warns = checks.check_drive(consumer[0].drive)                 # the true calibration corrects it
+    assert abs(vals["gyro_scale"] - 1) < 5e-4 and not any("gyro scale" in w for w in warns)

@@ -284,7 +284,7 @@ def test_cli_boreas_folder_from_positions(tmp_path, capsys):
 
 
 def test_cli_names_slipping_segments_and_drops_them_on_request(tmp_path, capsys):
-    seq = simulate_to_folder("drift", "suburbs", 2, out=tmp_path / "sim-drift", duration_s=600, preset="realistic")
+    seq = simulate_to_folder("drift", "suburbs", 2, out=tmp_path / "sim-drift", duration_s=400, preset="realistic")
     for extra, name in (([], "kept.yaml"), (["--drop-slipping-segments"], "dropped.yaml")):
         assert main(["-q", "calibrate", str(seq), "--out", str(tmp_path / name), "--method", "positions",
                      "--n-boot", "20", *extra]) == 0

@@ -178,10 +178,7 @@ def position_rows(res, route_kind, seed, sigma_m=1.0):
     init = Calibration(BOREAS_M_PER_COUNT, (0.0, 0.0, truth.T_gt_wheel[2]))
     cr = calibrate_positions([d], initial=init)
     c = cr.calibration
-    tr = res.drive.truth
-    horiz = tr["wheel_ground_speed"] / np.sqrt(1 + tr["grade"] ** 2) if "grade" in tr else tr["wheel_ground_speed"]
-    dist = np.sum(0.5 * (horiz[1:] + horiz[:-1]) * np.diff(tr["stamps"]) * 1e-9)
-    m_eff = float(dist / (d.encoder.counts[-1] - d.encoder.counts[0]))        # horizontal: what fixes measure
+    m_eff = res.horizontal_m_per_count()        # horizontal: what fixes measure
     xe, ye, yawt = effective_wheel_pose(res)
     e_w = 100 * (_wheel_frame(c.T_gt_wheel[:2], c.T_gt_wheel[2]) - _wheel_frame((xe, ye), yawt))
     yaw = c.T_gt_wheel[2]

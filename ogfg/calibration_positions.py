@@ -457,10 +457,10 @@ def inconsistent_segments(data: PositionData, seg_rms, names) -> tuple[np.ndarra
     per-segment rms scatter by ~1/sqrt(2 n) for n fixes, 7 % at 60) and ``SLIP_SEGMENT_MIN_M`` above it (a
     10 cm kink in a 600 m segment is 0.02 % of scale). OG's shape is rigid over a
     segment unless the wheel slipped (a locked wheel loses metres, a drift slides sideways) or the
-    fixes jump (multipath); either biases the scale and lever arm by more than their std says
-    (simulated drift drives: scale 0.1-0.6 % off the slip-free distance per count, at a std of
-    0.2-0.4 %). Returns (mask (K,), message;
-    empty when consistent)."""
+    fixes jump (multipath); either biases the fit (simulated drift drives, ``experiments/
+    calibration_slip.py``: scale 0.1-0.6 % off the slip-free distance per count -- within the then
+    large 0.2-0.4 % std -- and the lever arm metres off; 0.00-0.05 % without the named segments).
+    Returns (mask (K,), message; empty when consistent)."""
     K = len(seg_rms)
     floor = np.zeros(K)
     for d in np.unique(data.seg_drive):               # per recording: each has its own GNSS quality
@@ -482,7 +482,7 @@ def inconsistent_segments(data: PositionData, seg_rms, names) -> tuple[np.ndarra
                   f"{seg_rms[bad].max():.2f} m per axis against {floor[bad].min():.2f}-{floor[bad].max():.2f} m on "
                   "the cleanest quarter of their recording): "
                   + ", ".join(spans) + more + ". Wheel slip (a locked or spinning wheel, a drift) or GNSS jumps "
-                  "there bias the scale and lever arm by more than their std says")
+                  "there bias the fit (simulated drifts: scale 0.1-0.6 %, lever arm metres)")
 
 
 def robust_sigma(r):

@@ -152,18 +152,6 @@ def test_robust_loss_ignores_gnss_outliers(drives):
     assert zp["lever_cm"] > 2 * zr["lever_cm"] or abs(zp["scale_percent"]) > 2 * abs(zr["scale_percent"])
 
 
-def slip_free_scale(res, d):
-    """The scale a calibration should find on a drive with slip: horizontal ground distance per count
-    over the slip-free samples (over the whole drive, slides would count as rolling)."""
-    tr = res.drive.truth
-    ts = np.asarray(tr["stamps"], np.int64)
-    horiz = tr["wheel_ground_speed"] / np.sqrt(1 + tr["grade"] ** 2)
-    ok = ~np.asarray(tr["slip_flag"], bool)
-    ok = ok[1:] & ok[:-1]
-    cnt = np.interp(ts.astype(float), d.encoder.stamps.astype(float), d.encoder.counts.astype(float))
-    return float(np.sum((0.5 * (horiz[1:] + horiz[:-1]) * np.diff(ts) * 1e-9)[ok]) / np.sum(np.diff(cnt)[ok]))
-
-
 def test_segments_with_wheel_slip_are_named_and_left_out():
     """Drifts: OG's shape over a segment breaks where the wheel slides, and the fixes say so. The
     segments whose residuals exceed 1.5x the cleanest quarter's are named (by default kept, "biased");
@@ -172,7 +160,7 @@ def test_segments_with_wheel_slip_are_named_and_left_out():
     res = simulate("drift", "suburbs", 2, duration_s=600, preset="realistic")
     d = position_only(res, 1.0, 1.0, 2)
     truth = res.truth.calib
-    m_ref = slip_free_scale(res, d)
+    m_ref = res.horizontal_m_per_count()              # slides are not rolled distance
     kept = calibrate_positions([d], initial=_start(truth))                  # the default: named, kept
     dropped = calibrate_positions([d], initial=_start(truth), drop_inconsistent=True)
     e_kept, e_drop = (100 * abs(r.calibration.m_per_count / m_ref - 1) for r in (kept, dropped))

@@ -198,3 +198,10 @@ def test_table_robustness_quick(tmp_path):
     assert num(lock["OG [%]"]) > 1.0 and num(lock["smoothed [%]"]) < 0.3
     assert abs(num(lock["OG [%]"]) / num(lock["OG true bias [%]"]) - 1.0) < 0.05
     assert "detector OG/OG-true-stops" in lock["targets"]
+
+
+def test_calibration_slip_quick(tmp_path):
+    run_script("calibration_slip", "--quick", "--out", tmp_path)
+    rows = {r["scenario"]: r for r in read_csv(tmp_path / "calibration_slip.csv")}
+    assert num(rows["nominal"]["named"]) == 0 and num(rows["drift"]["named"]) >= 2
+    assert abs(num(rows["drift"]["left out: scale err [%]"])) < 0.5 * abs(num(rows["drift"]["kept: scale err [%]"]))

@@ -213,6 +213,22 @@ class SimResult:
     def calib(self) -> Calibration:
         return self.truth.calib
 
+    def horizontal_m_per_count(self, slip_free: bool = True) -> float:
+        """Horizontal ground distance of OG's wheel per encoder count [m]: the scale a calibration from
+        positions should find (fixes are planar; tyre growth included). ``slip_free``: over the samples
+        without slip only (over a drift drive's slides the ground distance is not rolled)."""
+        tr, enc = self.drive.truth, self.drive.encoder
+        ts = np.asarray(tr["stamps"], np.int64)
+        v = np.asarray(tr["wheel_ground_speed"], float)
+        if "grade" in tr:
+            v = v / np.sqrt(1 + np.asarray(tr["grade"], float) ** 2)
+        ok = np.ones(len(ts) - 1, bool)
+        if slip_free:
+            f = ~np.asarray(tr["slip_flag"], bool)
+            ok = f[1:] & f[:-1]
+        c = np.interp(ts.astype(float), enc.stamps.astype(float), enc.counts.astype(float))
+        return float(np.sum((0.5 * (v[1:] + v[:-1]) * np.diff(ts) * 1e-9)[ok]) / np.sum(np.diff(c)[ok]))
+
 
 def rpy_from_rotation(C: np.ndarray):
     """(roll, pitch, heading) with ``rot_enu_sensor(roll, pitch, heading) == C`` (N, 3, 3) (the

@@ -63,3 +63,16 @@ def seeded_run_parser(doc: str, quick_help: str, duration_s: float, out: Path) -
                     help=f"drive length [s] (default {duration_s:g})")
     ap.add_argument("--out", type=Path, default=out)
     return ap
+
+
+def run_grid(fn, names, routes, seeds, duration, describe):
+    """``fn(name, route, seed, duration)`` for every scenario x route x seed (a loop per simulated
+    drive), printing ``describe(row)`` after each; returns the rows."""
+    rows = []
+    for name in names:
+        for route in routes:
+            for seed in seeds:
+                r = fn(name, route, seed, duration)
+                rows.append(r)
+                print(f"  {name:20s} {route:8s} seed {seed}: {describe(r)}", flush=True)
+    return rows

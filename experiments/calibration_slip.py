@@ -25,7 +25,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _tables import md_table, seeded_run_parser, write_csv  # noqa: E402
+from _tables import md_table, run_grid, seeded_run_parser, write_csv  # noqa: E402
 
 OUT = HERE / "results"
 SHARED = HERE.parent.parent / "shared" / "data"
@@ -101,15 +101,9 @@ def main(argv=None):
         scenarios, routes, seeds, a.duration = ["nominal", "drift"], ["suburbs"], [2], 400.0
     a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    rows = []
-    for scenario in scenarios:
-        for route in routes:
-            for seed in seeds:
-                r = simulated_row(scenario, route, seed, a.duration)
-                rows.append(r)
-                print(f"  {scenario:13s} {route:8s} seed {seed}: {r['named']}/{r['segments']} segments named; scale "
-                      f"{r['kept: scale err [%]']:+.3f} % kept, {r['left out: scale err [%]']:+.3f} % left out",
-                      flush=True)
+    rows = run_grid(simulated_row, scenarios, routes, seeds, a.duration,
+                    lambda r: f"{r['named']}/{r['segments']} segments named; scale {r['kept: scale err [%]']:+.3f} % "
+                              f"kept, {r['left out: scale err [%]']:+.3f} % left out")
     husky = husky_row() if HUSKY.is_file() and not a.quick else None
     summ = summary(rows)
     md = ["# Position calibration on drives with wheel slip", "",

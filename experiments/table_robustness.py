@@ -56,7 +56,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from _tables import md_table, prf, seeded_run_parser, write_csv  # noqa: E402
+from _tables import md_table, prf, run_grid, seeded_run_parser, write_csv  # noqa: E402
 
 OUT = HERE / "results"
 REPLAY = HERE.parent.parent / "shared" / "data" / "boreas" / "boreas-2021-09-02-11-42"
@@ -255,15 +255,9 @@ def main(argv=None):
             [1], 90.0
     a.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    runs = []
-    for name in names:
-        for route in routes:
-            for seed in seeds:
-                r = run_one(name, route, seed, a.duration)
-                runs.append(r)
-                print(f"  {name:20s} {route:8s} seed {seed}: OG {r['OG [%]']:.3f} %  OG true bias "
-                      f"{r['OG true bias [%]']:.3f} %  smoothed {r['smoothed [%]']:.3f} %  flags {r['n_flagged']} "
-                      f"(true {r['n_true']}, tp {r['tp']})", flush=True)
+    runs = run_grid(run_one, names, routes, seeds, a.duration,
+                    lambda r: f"OG {r['OG [%]']:.3f} %  OG true bias {r['OG true bias [%]']:.3f} %  smoothed "
+                              f"{r['smoothed [%]']:.3f} %  flags {r['n_flagged']} (true {r['n_true']}, tp {r['tp']})")
     rows = summarise(runs)
     cols = ["scenario", "route", "preset", "seeds", "km", "OG [%]", "OG true bias [%]", "OG true stops [%]",
             "smoothed [%]", "bias NEES", "flag P",

@@ -821,10 +821,12 @@ def fit_gyro_scale(drives: list[Drive]) -> tuple[float, float, int] | None:
     from . import checks
     slopes, weights = [], []
     for d in drives:                                      # a loop per drive
-        lag = checks.imu_lag(d) if d.gt is not None else None
+        if d.gt is None or d.gt.yaw_rate is None:         # nothing to measure against
+            continue
+        lag = checks.imu_lag(d)
         if lag:          # a late IMU clock tilts the slope (consumer preset, 20 ms: +0.26 %, std x6)
             d = checks.apply_corrections(d, imu_time_offset_s=lag)
-        tr = checks.turning_rates(d, checks.og_yaw_rate(d)) if d.gt is not None else None
+        tr = checks.turning_rates(d, checks.og_yaw_rate(d))
         if tr is None:
             continue
         g, x, y = tr
@@ -858,10 +860,14 @@ def gyro_scale_line(fit: tuple | None, current: float, written: float) -> list:
     if fit is None:
         return []
     s, std, k = fit
-    what = (f"written as gyro_scale {written:.6f}: OG and the smoother use it" if written != current else
-            f"not significant (< {COMPLIANCE_SIGNIFICANCE:g} std): gyro_scale {current:g} kept")
     return [f"  gyro yaw-rate scale {s:.5f} +- {std:.5f} against the GT yaw rate ({k} blocks of "
-            f"{GYRO_SCALE_BLOCK_S:g} s; {what})"]
+            f"{GYRO_SCALE_BLOCK_S:g} s; {gyro_scale_verdict(current, written)})"]
+
+
+def gyro_scale_verdict(current: float, written: float) -> str:
+    """What a calibration did with its gyro-scale measurement (both methods' summaries)."""
+    return (f"written as gyro_scale {written:.6f}: OG and the smoother use it" if written != current else
+            f"not significant (< {COMPLIANCE_SIGNIFICANCE:g} std): gyro_scale {current:g} kept")
 
 
 def compliance_line(C: float | None, std: float, written: float) -> list:

@@ -66,8 +66,8 @@ import numpy as np
 from factors import se2
 
 from .arrays import run_starts
-from .calibration import (block_variance_shares, calibration_errors, compliance_line, honest_std, written_compliance,
-                          written_gyro_scale)
+from .calibration import (block_variance_shares, calibration_errors, compliance_line, gyro_scale_verdict, honest_std,
+                          written_compliance, written_gyro_scale)
 from .drive import Calibration, Drive
 from .errors import InputError
 
@@ -444,11 +444,11 @@ def bootstrap_replicates(data: PositionData, g, L, loss, c, n_boot=200, seed=0, 
     return g - np.linalg.solve(St, st[..., None])[..., 0], M
 
 
-def segment_rms(data: PositionData, g, L) -> np.ndarray:
-    """(K,) per-axis rms of each segment's fix residuals [m] at the solution (g, L)."""
-    rn2 = np.sum(model(data, g, L, jac=False) ** 2, axis=1)
+def segment_rms(data: PositionData, r) -> np.ndarray:
+    """(K,) per-axis rms [m] of each segment's fix residuals ``r`` (N, 2) (:func:`model`)."""
     K = data.n_segments
-    return np.sqrt(np.bincount(data.fix_seg, rn2, K) / np.maximum(np.bincount(data.fix_seg, None, K), 1) / 2)
+    return np.sqrt(np.bincount(data.fix_seg, np.sum(r * r, axis=1), K)
+                   / np.maximum(np.bincount(data.fix_seg, None, K), 1) / 2)
 
 
 def inconsistent_segments(data: PositionData, seg_rms, names) -> tuple[np.ndarray, str]:
@@ -471,12 +471,9 @@ def inconsistent_segments(data: PositionData, seg_rms, names) -> tuple[np.ndarra
     bad = np.flatnonzero(mask)
     if not len(bad):
         return mask, ""
-    spans = []
-    for k in bad[:6]:                                       # a few, for the message
-        d = int(data.seg_drive[k])
-        t0 = (data.seg_span[k, 0] - data.seg_span[data.seg_drive == d, 0].min()) * 1e-9
-        t1 = (data.seg_span[k, 1] - data.seg_span[data.seg_drive == d, 0].min()) * 1e-9
-        spans.append(f"{names[d]} {t0:.0f}-{t1:.0f} s ({seg_rms[k]:.2f} m)")
+    start = {d: data.seg_span[data.seg_drive == d, 0].min() for d in np.unique(data.seg_drive[bad])}
+    spans = [f"{names[d]} {(a - start[d]) * 1e-9:.0f}-{(b - start[d]) * 1e-9:.0f} s ({seg_rms[k]:.2f} m)"
+             for k, d, (a, b) in zip(bad[:6], data.seg_drive[bad[:6]], data.seg_span[bad[:6]])]
     more = f" and {len(bad) - 6} more" if len(bad) > 6 else ""
     return mask, (f"{len(bad)} of {K} segments do not follow OG within the fixes' noise (residual rms up to "
                   f"{seg_rms[bad].max():.2f} m per axis against {floor[bad].min():.2f}-{floor[bad].max():.2f} m on "
@@ -558,9 +555,8 @@ class PositionCalibrationResult:
                  f"(formal {100 * sf['x']:.1f} / {100 * sf['y']:.1f} cm); GT origin (antenna) in the wheel frame "
                  f"({ax:+.3f}, {ay:+.3f}) m",
                  f"  wheel yaw {np.degrees(yaw):.3f} deg: not observable from positions, held at the initial value",
-                 f"  gyro scale error {100 * self.gyro_scale:+.3f} % +- {100 * self.gyro_scale_std:.3f} % ("
-                 + (f"written as gyro_scale {c.gyro_scale:.6f}: OG and the smoother use it)"
-                    if c.gyro_scale != self.initial_gyro_scale else "not significant: gyro_scale kept)"),
+                 f"  gyro scale error {100 * self.gyro_scale:+.3f} % +- {100 * self.gyro_scale_std:.3f} % "
+                 f"({gyro_scale_verdict(self.initial_gyro_scale, c.gyro_scale)})",
                  *compliance_line(self.compliance, self.compliance_std or 0.0, self.calibration.rear_compliance),
                  f"  fix residuals: rms {self.residual_rms:.3f} m, robust sigma {self.residual_sigma:.3f} m per axis   "
                  f"[std: {self.std_method}]"]
@@ -659,7 +655,8 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                              "--init")
         return g, L, sigma, c, fit_c
     g, L, sigma, c, fit_c = fit_bounded(fit_compliance)
-    seg_rms = segment_rms(data, g, L)
+    r = model(data, g, L, jac=False)
+    seg_rms = segment_rms(data, r)
     bad, msg = inconsistent_segments(data, seg_rms, names)
     left_out = 0
     if bad.any() and drop_inconsistent and int((~bad).sum()) >= MIN_SEGMENTS:
@@ -669,7 +666,8 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
         L0 = _init_locals(data, g0)
         g, L, sigma, c, fit_c = fit_bounded(fit_compliance)
         msg += f"; those {left_out} are left out of the fit. Calibrate on slip-free drives"
-        seg_rms = segment_rms(data, g, L)
+        r = model(data, g, L, jac=False)
+        seg_rms = segment_rms(data, r)
     elif bad.any():
         msg += ("; they are kept, so the result is biased (--drop-slipping-segments / drop_inconsistent=True leaves "
                 "them out). Calibrate on slip-free drives" if not drop_inconsistent else
@@ -678,7 +676,6 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
     if msg:
         warnings.append(msg)
     fit_compliance = fit_c
-    r = model(data, g, L, jac=False)
     rn = np.linalg.norm(r, axis=1)
     pg, pl = _priors(fit_gyro_scale, fit_compliance)
     S, _, _ = _reduced_system(data, g, L, np.ones(K), loss, c, pg, pl, np.zeros(NG))

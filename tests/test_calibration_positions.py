@@ -180,18 +180,38 @@ def test_segments_with_wheel_slip_are_named_and_left_out():
     assert rn.segments_left_out == 0 and not any("do not follow OG" in w for w in rn.warnings)
 
 
+def test_gnss_noise_that_changes_within_a_recording_is_named_too():
+    """The slip check assumes one noise level per recording. Where the fixes turn noisy (1 m fixes,
+    then 3 m ones: an urban canyon) on a slip-free drive, those segments are named as well -- the
+    warning says "or GNSS jumps" -- and leaving them out keeps the scale (less data, not a bias)."""
+    res = simulate("nominal", "suburbs", 3, duration_s=600, preset="realistic")
+    d = position_only(res, 1.0, 1.0, 3)
+    g = d.gt.trajectory
+    late = g.stamps > g.stamps[0] + 300_000_000_000
+    xy = g.xy + np.where(late[:, None], 2.0, 0.0) * np.random.default_rng(5).standard_normal(g.xy.shape)
+    noisy = dataclasses.replace(d, gt=GroundTruth(Trajectory(g.stamps, np.column_stack([xy, g.theta]))))
+    truth = res.truth.calib
+    kept = calibrate_positions([noisy], initial=_start(truth))
+    dropped = calibrate_positions([noisy], initial=_start(truth), drop_inconsistent=True)
+    msg = next(w for w in kept.warnings if "do not follow OG" in w)
+    assert "GNSS jumps" in msg and dropped.segments_left_out >= 3
+    assert int(msg.split(" of ")[0]) <= 6                       # the noisy half, not the clean one
+    m_ref = res.horizontal_m_per_count()
+    for r in (kept, dropped):
+        e = r.calibration.m_per_count / m_ref - 1
+        assert abs(e) < 2 * r.std["m_per_count"] / r.calibration.m_per_count + 1e-4
+
+
 def test_keep_segments_of_all_is_the_same_problem(drives):
     _, d, _ = drives[0]
     data, _, _ = CP.position_data([d], BOREAS_M_PER_COUNT, d.calib.T_gt_wheel[2], 60.0)
     sub = CP.keep_segments(data, np.ones(data.n_segments, bool))
     g = np.array([1.0, 0.1, -0.2, 0.0, 0.0])
-    for a, b in ((data, sub),):
-        La, Lb = CP._init_locals(a, g), CP._init_locals(b, g)
-        assert np.allclose(CP.model(a, g, La, jac=False), CP.model(b, g, Lb, jac=False))
+    r_full = CP.model(data, g, CP._init_locals(data, g), jac=False)
+    assert np.allclose(CP.model(sub, g, CP._init_locals(sub, g), jac=False), r_full)
     half = np.arange(data.n_segments) % 2 == 0
     sh = CP.keep_segments(data, half)
     assert sh.n_segments == half.sum() and len(sh.fix_xy) == int(np.isin(data.fix_seg, np.flatnonzero(half)).sum())
-    r_full = CP.model(data, g, CP._init_locals(data, g), jac=False)
     r_half = CP.model(sh, g, CP._init_locals(sh, g), jac=False)
     assert np.allclose(r_half, r_full[np.isin(data.fix_seg, np.flatnonzero(half))])
 

@@ -80,9 +80,15 @@ def test_the_written_scale_improves_og_on_an_unseen_drive(consumer):
     assert e_cal < 0.8 * e_raw
 
 
-def test_fit_needs_gt_yaw_rates():
-    d = simulate("nominal", "suburbs", 14, duration_s=120).drive
+def test_fit_needs_gt_yaw_rates_and_turns():
+    """No GT, GT positions only (GNSS fixes), or a drive without turns: nothing is measured or written."""
+    from ogfg.drive import GroundTruth
+    d = simulate("nominal", "suburbs", 14, duration_s=300).drive
     assert fit_gyro_scale([dataclasses.replace(d, gt=None)]) is None
+    assert fit_gyro_scale([dataclasses.replace(d, gt=GroundTruth(d.gt.trajectory))]) is None
+    straight = dataclasses.replace(d, gt=dataclasses.replace(d.gt, yaw_rate=np.zeros_like(d.gt.yaw_rate)))
+    assert fit_gyro_scale([straight]) is None
+    assert fit_gyro_scale([d]) is not None
 
 
 def test_cli_calibrate_writes_it_and_og_names_it(tmp_path, capsys):

@@ -321,6 +321,16 @@ def _wheels(cfg: SimConfig, ps, mo, tilt, slip: Slip, dt, t_rel, t0_ns, enc_true
                      "positions_in_vehicle": {n: [x, y] for n, x, y in geo}, "slip": list(ws.slip)}}
 
 
+#: the simulator's independent random streams, in spawn order (append new ones at the end:
+#: ``spawn(n)[:m] == spawn(m)``, so the older streams and every default drive stay unchanged)
+STREAMS = ("route", "slip", "imu", "enc", "stamps", "gt", "terrain", "imu_err", "vib", "wheels", "wheel_slip")
+
+
+def random_streams(seed: int) -> list:
+    """One numpy Generator per :data:`STREAMS` entry, from ``SeedSequence(seed).spawn``."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(STREAMS))]
+
+
 def simulate(scenario: str | None = None, route: str | None = None, seed: int | None = None,
              duration_s: float | None = None, length_m: float | None = None,
              config: SimConfig | None = None, preset: str | None = None, **overrides) -> SimResult:
@@ -343,9 +353,8 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
     cfg.seed = int(cfg.seed)
     dt = 1.0 / cfg.imu.rate_hz
     dt_ns = int(round(dt * 1e9))
-    # spawn(11)[:9] == spawn(9): the later streams leave the older ones unchanged
     (r_route, r_slip, r_imu, r_enc, r_stamps, r_gt, r_terrain, r_imu_err, r_vib, r_wheels,
-     r_wheel_slip) = [np.random.default_rng(s) for s in np.random.SeedSequence(cfg.seed).spawn(11)]
+     r_wheel_slip) = random_streams(cfg.seed)
     rt = routes_mod.make_route(cfg.route, r_route, cfg.duration_s, cfg.length_m, dt=dt, **cfg.route_options)
     ps: PathState = path_state(rt)
     slip: Slip = make_slip(cfg.scenario, ps, r_slip, cfg.drift, cfg.snow, cfg.lock, cfg.spin)
@@ -373,7 +382,7 @@ def simulate(scenario: str | None = None, route: str | None = None, seed: int | 
     # IMU (the GT stamps, late by time_offset_s)
     f_true = g3.a_body + G0 * g3.C[:, 2, :] if cfg.imu.gravity else g3.a_body       # C^T [0, 0, g] = g C[2, :]
     if cfg.imu.hardware_seed is not None:     # the same physical gyro as other drives with this seed
-        r_imu_err = np.random.default_rng(np.random.SeedSequence(int(cfg.imu.hardware_seed)).spawn(8)[7])
+        r_imu_err = random_streams(int(cfg.imu.hardware_seed))[STREAMS.index("imu_err")]
     gyro, accel, bg, ba, M_gyro = imu_measurements(r_imu, g3.w_body, f_true, dt, cfg.imu, r_imu_err, r_vib,
                                                    np.abs(ps.u))
     gravity_imu = G0 * g3.C[:, 2, :]

@@ -92,12 +92,13 @@ def _at(stamps, values, q):
     return np.interp((q - t0).astype(float), (np.asarray(stamps, np.int64) - t0).astype(float), values)
 
 
-def og_yaw_rate(drive: Drive) -> np.ndarray:
-    """The yaw rate OG integrates, at the IMU stamps [rad/s, bias included]: the gyro times the
-    calibration's ``gyro_scale``, levelled by the IMU alignment on a tilted IMU (its z axis alone
-    would see cos(tilt) of the yaw rate, 3.4 % low at 15 deg)."""
+def og_yaw_rate(drive: Drive, bias_params=None) -> np.ndarray:
+    """The yaw rate OG integrates with ``bias_params`` (``ogfg.og.BiasParams``, default the defaults:
+    the user's IMU options, e.g. ``--imu-tilt``, decide what OG integrates), at the IMU stamps [rad/s,
+    bias included]: the gyro times the calibration's ``gyro_scale``, levelled by the IMU alignment on
+    a tilted IMU (its z axis alone would see cos(tilt) of the yaw rate, 3.4 % low at 15 deg)."""
     from .og import BiasParams, bias_and_standstill
-    return bias_and_standstill(drive, BiasParams())[2].yaw_rate
+    return bias_and_standstill(drive, bias_params or BiasParams())[2].yaw_rate
 
 
 def turning_rates(drive: Drive, yaw_rate=None):
@@ -167,9 +168,10 @@ def wheel_yaw_error(gt, calib) -> float | None:
     return float(np.median(np.arctan2(v[ok, 1], v[ok, 0])))
 
 
-def check_drive(drive: Drive) -> tuple[dict, list[str]]:
-    """Measure the gyro scale and the clocks against GT (module docstring). Returns (measured values,
-    warnings); raises InputError when a value is beyond its refusal limit."""
+def check_drive(drive: Drive, bias_params=None) -> tuple[dict, list[str]]:
+    """Measure the gyro scale (of the yaw rate OG integrates with ``bias_params``: :func:`og_yaw_rate`)
+    and the clocks against GT (module docstring). Returns (measured values, warnings); raises
+    InputError when a value is beyond its refusal limit."""
     name = drive.sequence
     if drive.gt is None:
         return {}, []
@@ -178,7 +180,7 @@ def check_drive(drive: Drive) -> tuple[dict, list[str]]:
                     "not checked against it"]
     lag = imu_lag(drive)
     synced = apply_corrections(drive, imu_time_offset_s=lag) if lag else drive    # a lag tilts the slope
-    vals = {"gyro_scale": gyro_scale(synced, og_yaw_rate(synced)), "imu_lag_s": lag,
+    vals = {"gyro_scale": gyro_scale(synced, og_yaw_rate(synced, bias_params)), "imu_lag_s": lag,
             "encoder_lag_s": encoder_lag(drive)}
     dy = wheel_yaw_error(drive.gt, drive.calib)
     vals["wheel_yaw_error_deg"] = None if dy is None else float(np.degrees(dy))

@@ -89,15 +89,16 @@ def evaluate(drive: Drive, est_wheel: Trajectory) -> tuple[Trajectory | None, Tr
 
 
 def read_checked(path, gyro_scale=None, imu_time_offset_s=None, encoder_time_offset_s=None, rigid_tyres=False,
-                 **reader_options):
+                 bias_params=None, **reader_options):
     """Read a recording (:func:`ogfg.readers.open_drive`), apply the user's corrections and check the
-    gyro scale and the sensor clocks against GT (:mod:`ogfg.checks`: refuses what would give garbage).
+    gyro scale and the sensor clocks against GT (:mod:`ogfg.checks`: refuses what would give garbage;
+    the gyro scale of the yaw rate OG will integrate with ``bias_params``, e.g. the user's IMU tilt).
     Returns (drive, measured values, warnings)."""
     from . import checks
     from .readers import open_drive
     drive = open_drive(path, **reader_options)
     drive = checks.apply_corrections(drive, gyro_scale, imu_time_offset_s, encoder_time_offset_s, rigid_tyres)
-    values, warnings = checks.check_drive(drive)
+    values, warnings = checks.check_drive(drive, bias_params)
     return drive, values, warnings
 
 

@@ -124,3 +124,18 @@ def test_gyro_scale_is_measured_on_the_yaw_rate_og_integrates():
     assert checks.check_drive(res.drive)[0]["gyro_scale"] == pytest.approx(1.0, abs=0.001)
     raw = dataclasses.replace(res.drive, calib=dataclasses.replace(res.drive.calib, gyro_scale=1.0))
     assert checks.check_drive(raw)[0]["gyro_scale"] == pytest.approx(1.005, abs=0.001)
+
+
+def test_the_gyro_check_measures_the_yaw_rate_of_the_user_s_imu_options():
+    """The check must measure what OG will integrate: with --imu-tilt none on a 15 deg mount OG
+    integrates the raw z axis (cos 15 deg = 3.4 % low), and the check has to say so instead of
+    measuring its own auto-levelled rate."""
+    from ogfg.imu_alignment import AlignmentOptions
+    from ogfg.og import BiasParams
+    d = _tilted(0.0, 15.0).drive
+    level = BiasParams(imu=AlignmentOptions(tilt="none"))
+    vals, warns = checks.check_drive(d, level)
+    assert vals["gyro_scale"] == pytest.approx(np.cos(np.radians(15.0)), abs=0.002)
+    assert any("gyro scale" in w for w in warns)
+    given = BiasParams(imu=AlignmentOptions(tilt=(np.radians(15.0), 0.0)))
+    assert checks.check_drive(d, given)[0]["gyro_scale"] == pytest.approx(1.0, abs=0.001)

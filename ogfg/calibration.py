@@ -113,11 +113,10 @@ from factors import se2
 
 from .drive import Calibration, Drive
 from .errors import InputError
+from .gyro_scale import SIGNIFICANCE, GyroScaleFit, fit_gyro_scale, gyro_scale_line, written_gyro_scale
 
 PARAM_NAMES = ("m_per_count", "x", "y", "yaw", "compliance")
-COMPLIANCE_SIGNIFICANCE = 2.0   # |C| / std below which a calibration writes rigid tyres (rear_compliance 0)
-GYRO_SCALE_BLOCK_S = 20.0       # blocks of the gyro-scale fit (their spread gives its std) [s]
-GYRO_SCALE_MIN_BLOCKS = 3
+COMPLIANCE_SIGNIFICANCE = SIGNIFICANCE   # |C| / std below which a calibration writes rigid tyres (the gyro scale's rule)
 X_SCALE = (0.01, 0.1, 0.1, 0.01, 0.001)   # typical changes: relative scale, m, m, rad, rad per m/s^2
 MIN_WINDOWS = 20           # fewer moving windows than this in all drives together: InputError
 MIN_BOOT_BLOCKS = 10         # fewer: a warning
@@ -401,7 +400,7 @@ class CalibrationResult:
     correlation_s: float | None = None   # residual correlation length block_length found [s]
     compliance: float | None = None      # fitted rear cornering compliance [rad per m/s^2] (nuisance)
     wheel_z: dict = field(default_factory=dict)   # sequence -> wheel height used [m] (None: planar lever arm)
-    gyro_scale_fit: tuple | None = None  # (scale, std, blocks) of fit_gyro_scale, or None
+    gyro_scale_fit: GyroScaleFit | None = None  # ogfg.gyro_scale.fit_gyro_scale, or None (no GT yaw rate)
     initial_gyro_scale: float = 1.0      # the drives' gyro_scale the fit measured against
 
     def fit_dict(self) -> dict:
@@ -412,8 +411,7 @@ class CalibrationResult:
                 "std_method": self.std_method, "std_formal": self.std_formal, "std_inflation": self.std_inflation,
                 "bootstrap_block_s": self.block_s, "residual_correlation_s": self.correlation_s,
                 "rear_compliance_rad_per_mps2": self.compliance, "wheel_z_m": dict(self.wheel_z),
-                "gyro_yaw_rate_scale": None if self.gyro_scale_fit is None else
-                dict(zip(("scale", "std", "blocks"), self.gyro_scale_fit)),
+                "gyro_yaw_rate_scale": None if self.gyro_scale_fit is None else self.gyro_scale_fit.as_dict(),
                 "sequences": list(self.sequences), "n_windows_per_sequence": dict(self.n_windows_per_drive),
                 "time_offsets_s": {k: v["offset_s"] for k, v in self.time_offsets.items()},
                 "initial": self.initial.to_dict() if self.initial is not None else None,
@@ -793,7 +791,9 @@ def calibrate(drives: list[Drive], initial: Calibration | None = None, window_s:
                             f"{window_s} s, loss {loss}, {lever}, residual rms {rms:.4f} m/s, std: {method}",
                       rear_compliance=written_compliance(float(sol.x[4]) if fit_compliance else None,
                                                          std.get("compliance", 0.0)),
-                      gyro_scale=written_gyro_scale(gs0, gfit))
+                      gyro_scale=written_gyro_scale(gs0, gfit.scale if gfit else None, gfit.std if gfit else 0.0))
+    if gfit is not None:
+        warnings.extend(gfit.warnings())
     return CalibrationResult(cal, std, rms, float(np.sqrt(np.mean(lat ** 2))), len(s), float(sol.cost),
                              std_formal, method, loss, f_scale, window_s, min_speed, names, per_drive, offsets,
                              inl, init, warnings, lever_sign, inflation,
@@ -808,66 +808,6 @@ def written_compliance(C: float | None, std: float) -> float:
     if not C:
         return 0.0
     return float(C) if not std > 0 or abs(C) >= COMPLIANCE_SIGNIFICANCE * std else 0.0
-
-
-def fit_gyro_scale(drives: list[Drive]) -> tuple[float, float, int] | None:
-    """The scale of the yaw rate OG integrates (``checks.og_yaw_rate``: with the drives' own
-    ``gyro_scale``, levelled; the IMU clock first aligned with the GT by ``checks.imu_lag``) against
-    the GT yaw rate, over all drives' turning samples: the slope
-    (with an offset, the bias) per ``GYRO_SCALE_BLOCK_S`` block, their Sxx-weighted mean, and its std
-    from the blocks' spread (GT yaw-rate errors are time-correlated; a formal std would be 10-100x too
-    small). Returns (scale, std, blocks) or None (no GT yaw rate, or fewer than
-    ``GYRO_SCALE_MIN_BLOCKS`` blocks with turns)."""
-    from . import checks
-    slopes, weights = [], []
-    for d in drives:                                      # a loop per drive
-        if d.gt is None or d.gt.yaw_rate is None:         # nothing to measure against
-            continue
-        lag = checks.imu_lag(d)
-        if lag:          # a late IMU clock tilts the slope (consumer preset, 20 ms: +0.26 %, std x6)
-            d = checks.apply_corrections(d, imu_time_offset_s=lag)
-        tr = checks.turning_rates(d, checks.og_yaw_rate(d))
-        if tr is None:
-            continue
-        g, x, y = tr
-        b = ((g - g[0]) // int(GYRO_SCALE_BLOCK_S * 1e9)).astype(np.int64)
-        n, sx, sy = np.bincount(b), np.bincount(b, x), np.bincount(b, y)
-        sxx = np.bincount(b, x * x) - sx * sx / np.maximum(n, 1)
-        sxy = np.bincount(b, x * y) - sx * sy / np.maximum(n, 1)
-        ok = (n >= 50) & (sxx > 1e-3)                     # enough turning in the block
-        slopes.append(sxy[ok] / sxx[ok])
-        weights.append(sxx[ok])
-    if not slopes or sum(len(v) for v in slopes) < GYRO_SCALE_MIN_BLOCKS:
-        return None
-    sl, w = np.concatenate(slopes), np.concatenate(weights)
-    k = len(sl)
-    s_hat = float(np.sum(w * sl) / np.sum(w))
-    std = float(np.sqrt(np.sum(w ** 2 * (sl - s_hat) ** 2)) / np.sum(w) * np.sqrt(k / (k - 1)))
-    return s_hat, std, k
-
-
-def written_gyro_scale(current: float, fit: tuple | None) -> float:
-    """The gyro_scale a calibration writes: ``current / s`` when the measured scale ``s`` differs from 1
-    by at least ``COMPLIANCE_SIGNIFICANCE`` std (the same 2-std rule as the compliance), else ``current``."""
-    if fit is None:
-        return float(current)
-    s, std, _ = fit
-    return float(current / s) if abs(s - 1.0) >= COMPLIANCE_SIGNIFICANCE * std else float(current)
-
-
-def gyro_scale_line(fit: tuple | None, current: float, written: float) -> list:
-    """The summary line of the gyro-scale measurement (none without GT yaw rates)."""
-    if fit is None:
-        return []
-    s, std, k = fit
-    return [f"  gyro yaw-rate scale {s:.5f} +- {std:.5f} against the GT yaw rate ({k} blocks of "
-            f"{GYRO_SCALE_BLOCK_S:g} s; {gyro_scale_verdict(current, written)})"]
-
-
-def gyro_scale_verdict(current: float, written: float) -> str:
-    """What a calibration did with its gyro-scale measurement (both methods' summaries)."""
-    return (f"written as gyro_scale {written:.6f}: OG and the smoother use it" if written != current else
-            f"not significant (< {COMPLIANCE_SIGNIFICANCE:g} std): gyro_scale {current:g} kept")
 
 
 def compliance_line(C: float | None, std: float, written: float) -> list:

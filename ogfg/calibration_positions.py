@@ -66,10 +66,10 @@ import numpy as np
 from factors import se2
 
 from .arrays import run_starts
-from .calibration import (block_variance_shares, calibration_errors, compliance_line, gyro_scale_verdict, honest_std,
-                          written_compliance, written_gyro_scale)
+from .calibration import block_variance_shares, calibration_errors, compliance_line, honest_std, written_compliance
 from .drive import Calibration, Drive
 from .errors import InputError
+from .gyro_scale import gyro_scale_verdict, written_gyro_scale
 
 GLOBAL_NAMES = ("scale", "x", "y", "gyro_scale", "compliance")   # lam (relative), p [m], eps (relative), C [rad per m/s^2]
 NG = len(GLOBAL_NAMES)
@@ -707,8 +707,8 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                             f"segments of ~{segment_s:.0f} s, loss {loss}, fix residual sigma {sigma:.3f} m; wheel yaw "
                             f"held (not observable); std: {method}",
                       rear_compliance=written_compliance(float(g[4]) if fit_compliance else None, float(sd[4])),
-                      gyro_scale=written_gyro_scale(drives[0].calib.gyro_scale, (1.0 / (1.0 + float(g[3])),
-                                                                                 float(sd[3]), K)))
+                      gyro_scale=written_gyro_scale(drives[0].calib.gyro_scale, 1.0 / (1.0 + float(g[3])),
+                                                    float(sd[3])))
     return PositionCalibrationResult(cal, std, std_formal, float(g[3]), float(sd[3]), float(np.sqrt(np.mean(r ** 2))),
                                      sigma, c, loss, float(segment_s), K, len(r), names, info, method,
                                      dict(zip(("m_per_count", "x", "y", "gyro_scale", "compliance"), (float(v) for v in k))),

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import yaml
 
-from ogfg.calibration import calibrate, fit_gyro_scale
+from ogfg.calibration import calibrate
+from ogfg.gyro_scale import fit_gyro_scale
 from ogfg.cli import main
 from ogfg.drive import Calibration
 from ogfg.og import run_og
@@ -59,7 +60,7 @@ def test_og_integrates_the_corrected_gyro(consumer):
 
 def test_calibrate_measures_and_writes_the_gyro_scale(consumer):
     res = calibrate([as_logged(consumer[0].drive)], n_boot=20)
-    s, std, k = res.gyro_scale_fit
+    s, std, k = res.gyro_scale_fit.scale, res.gyro_scale_fit.std, res.gyro_scale_fit.blocks
     assert k >= 5 and 0 < std < 1e-3
     assert abs(s - (1 + SCALE_Z)) < max(2 * std, 3e-4)
     assert res.calibration.gyro_scale == pytest.approx(1 / s)
@@ -67,7 +68,7 @@ def test_calibrate_measures_and_writes_the_gyro_scale(consumer):
     # a gyro without scale error (the default preset): the measurement is not significant, 1 is kept
     clean = calibrate([simulate("nominal", "suburbs", 13, duration_s=300).drive], n_boot=20)
     assert clean.calibration.gyro_scale == 1.0 and "not significant" in clean.summary()
-    assert abs(clean.gyro_scale_fit[0] - 1) < 3 * clean.gyro_scale_fit[1] + 1e-4
+    assert abs(clean.gyro_scale_fit.scale - 1) < 3 * clean.gyro_scale_fit.std + 1e-4
 
 
 def test_the_written_scale_improves_og_on_an_unseen_drive(consumer):
@@ -137,3 +138,43 @@ def test_the_run_check_warns_of_an_uncalibrated_gyro_scale(consumer):
     assert any("gyro scale 1.00" in w and "ogfg calibrate writes" in w for w in warns)
     vals, warns = checks.check_drive(consumer[0].drive)                 # the true calibration corrects it
     assert abs(vals["gyro_scale"] - 1) < 5e-4 and not any("gyro scale" in w for w in warns)
+
+
+def _not_constant(seed, **scale):
+    """A consumer drive whose gyro scale is 1 on average but not one constant (``scale``: ImuParams'
+    gyro_scale_asymmetry / gyro_scale_warmup / gyro_warmup_tau_s)."""
+    imu = dataclasses.replace(consumer_imu(0.0), **scale)
+    return simulate("nominal", "suburbs", seed, duration_s=900, preset="consumer", imu=imu).drive
+
+
+def test_a_scale_that_differs_between_left_and_right_turns_is_measured_and_named():
+    """Calibration.gyro_scale is one constant. A MEMS gyro's scale can differ between positive and
+    negative rates (datasheets: scale-factor asymmetry): a constant corrects their mean only, and the
+    rest costs half the difference of every turn's angle, so it is measured and named."""
+    d = _not_constant(17, gyro_scale_asymmetry=0.006)
+    fit = fit_gyro_scale([d])
+    (dl, sdl) = fit.asymmetry
+    print(f"\nasymmetry 0.6 %: measured {100 * dl:+.3f} +- {100 * sdl:.3f} %, mean scale {fit.scale:.5f} +- {fit.std:.5f}")
+    assert abs(dl - 0.006) < max(3 * sdl, 5e-4) and sdl < 1.5e-3
+    assert abs(fit.scale - 1) < max(3 * fit.std, 5e-4)
+    assert any("left and right turns" in w for w in fit.warnings())
+    res = calibrate([d], n_boot=10)                       # ogfg calibrate prints its warnings and summary
+    assert any("left and right turns" in w and "corrects their mean only" in w for w in res.warnings)
+    assert "left turns 1.00" in res.summary() and res.fit_dict()["gyro_yaw_rate_scale"]["asymmetry"] > 0.005
+
+
+def test_a_scale_that_drifts_after_power_on_is_named():
+    """A warming MEMS gyro: the scale moves 0.8 % over the first minutes. The constant a calibration
+    writes is the drive's mean; the drift is named, not silently averaged."""
+    fit = fit_gyro_scale([_not_constant(18, gyro_scale_warmup=0.008, gyro_warmup_tau_s=300.0)])
+    tr, sd = fit.trend_per_hour
+    print(f"\nwarm-up 0.8 % (tau 300 s): trend {100 * tr:+.3f} +- {100 * sd:.3f} % per hour")
+    assert tr > 3 * sd
+    assert any("drifts" in w for w in fit.warnings())
+
+
+def test_a_constant_scale_raises_no_warning(consumer):
+    """The two checks above stay quiet on gyros whose scale is one constant (0.5 % here)."""
+    for r in consumer:
+        fit = fit_gyro_scale([as_logged(r.drive)])
+        assert fit.warnings() == [], fit.warnings()

@@ -15,6 +15,10 @@ Options (all off by default; :class:`ImuParams`):
   matrix ``M = I + diag(scale) + offdiag``): ``gyro = M omega_true + b + n``. Realistic: 0.1-0.5 %
   and ~0.1 deg (1.7e-3 rad) for consumer MEMS (datasheets: BMI088 +-0.5 % scale, ICM-42688-P
   +-0.5 %, cross-axis ~1 %), ~100-300 ppm for tactical FOG units;
+* a scale that is not one constant (what ``Calibration.gyro_scale`` assumes): ``gyro_scale_asymmetry``
+  (positive rates scaled by 1 + a/2, negative by 1 - a/2) and ``gyro_scale_warmup`` (the scale
+  changes by this after power-on, ``1 - exp(-t / gyro_warmup_tau_s)``: a temperature-sensitive MEMS
+  part warming up); the simulator's true calibration keeps 1 / M[2, 2], the power-on mean;
 * vibration (:class:`VibrationParams`): engine idle at standstill and road vibration growing with
   speed, added to the true signals;
 * ``mount_rpy`` (roll, pitch, yaw) [rad]: the IMU's axes in the GT frame, ``C_gt_imu = Rz(yaw)
@@ -119,6 +123,10 @@ class ImuParams:
     gyro_scale: tuple | None = None              # fixed scale-factor errors [x, y, z] (relative)
     gyro_scale_sigma: float = 0.0                # else drawn N(0, sigma) per axis
     gyro_misalignment_sigma: float = 0.0         # rad, off-diagonal sensitivity terms N(0, sigma)
+    gyro_scale_asymmetry: float = 0.0            # scale for positive minus negative rates (relative), per axis:
+                                                 # w (1 + a/2 sign w) (datasheets: "scale-factor asymmetry")
+    gyro_scale_warmup: float = 0.0               # the scale changes by this (relative) after power-on ...
+    gyro_warmup_tau_s: float = 600.0             # ... with this time constant (1 - exp(-t / tau)), t from the start
     hardware_seed: int | None = None             # draw the scale / misalignment from this seed (one physical
                                                  # IMU over several drives); None: from the drive's seed
     mount_rpy: tuple = (0.0, 0.0, 0.0)           # rad: the IMU's axes in the GT frame
@@ -251,6 +259,10 @@ def imu_measurements(rng, w_true, f_true, dt, p: ImuParams, rng_err=None, rng_vi
     if p.vibration is not None:
         vg, va = vibration(rng_vib, speed, dt, p.vibration)
         w_true, f_true = w_true + vg, f_true + va
+    if p.gyro_scale_asymmetry:                       # not constant: a breaking case for Calibration.gyro_scale
+        w_true = w_true * (1.0 + 0.5 * p.gyro_scale_asymmetry * np.sign(w_true))
+    if p.gyro_scale_warmup:
+        w_true = w_true * (1.0 + p.gyro_scale_warmup * -np.expm1(-np.arange(n) * dt / p.gyro_warmup_tau_s))[:, None]
     M = gyro_sensitivity(rng_err, p)
     if M is not None:
         w_true = w_true @ M.T

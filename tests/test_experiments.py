@@ -205,3 +205,22 @@ def test_calibration_slip_quick(tmp_path):
     rows = {r["scenario"]: r for r in read_csv(tmp_path / "calibration_slip.csv")}
     assert num(rows["nominal"]["named"]) == 0 and num(rows["drift"]["named"]) >= 2
     assert abs(num(rows["drift"]["left out: scale err [%]"])) < 0.5 * abs(num(rows["drift"]["kept: scale err [%]"]))
+
+
+def test_yaw_rate_study_quick(tmp_path):
+    """On a hilly, cambered route the heading turns faster than the body z axis (cos grade x cos bank);
+    an OG integrating the heading rate does better; a gyro scale asymmetry is measured and named."""
+    run_script("yaw_rate_study", "--quick", "--out", tmp_path)
+    rows = read_csv(tmp_path / "yaw_rate_study.csv")
+    sim = next(r for r in rows if r["what"].startswith("simulated suburbs"))
+    assert 1.0001 < num(sim["slope"]) < 1.002
+    assert num(sim["og_heading_rate_percent"]) < num(sim["og_percent"])
+    real = [r for r in rows if r["what"].startswith("real Boreas")]
+    if real:
+        assert abs(num(real[0]["slope"]) - 1.0) < 0.003
+    asym = [r for r in rows if r["asymmetry"] != ""]
+    for r in asym:
+        a = num(r["asymmetry"])
+        assert abs(num(r["measured"]) - a) < 3 * num(r["measured_std"]) + 5e-4
+        if a != 0.003:                                    # 0.3 % sits at the warning threshold
+            assert (int(r["warnings"]) > 0) == (a > 0.004), r

@@ -93,11 +93,13 @@ def test_a_wheels_slip_state_takes_its_slip_out_of_the_distance():
     assert any(v.any() for v in only.values())
     fs = flag_scores(res.slip_flags(), lab["flag"])
     assert fs["f1"] >= 0.8, fs
-    # ... and the distance follows the good wheel: better than the mean wheel alone (0.017 vs 0.048 %)
+    # ... and the distance follows the good wheel: better than the mean wheel alone (0.017 vs 0.022 %;
+    # 0.048 % before the gravity-free accelerometer floor, 0.02 -> 0.01, let the mean-wheel smoother
+    # lean on the accelerometer too)
     from ogfg.pipeline import evaluate
     mean_only = smooth(drive, SmootherOptions(wheels=False), og=og, covariances=False)
     t_w, t_mean = (evaluate(drive, r.trajectory)[3]["t_err_percent"] for r in (res, mean_only))
-    assert t_w <= 0.6 * t_mean, (t_w, t_mean)
+    assert t_w <= 0.8 * t_mean, (t_w, t_mean)
 
 
 def test_og_stays_the_special_case_without_the_wheel_factors(ice_drive):

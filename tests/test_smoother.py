@@ -180,3 +180,31 @@ def test_a_wrong_standstill_in_a_slide_is_rejected():
     lk = at(res.model.stamps[:-1]) & res.model.still
     assert lk.sum() >= 10 and np.all(res.standstill_rejected()[lk])
     assert t_wrong <= max(1.5 * t_good, 0.2), (t_good, t_wrong)
+
+
+def test_the_accelerometer_floor_depends_on_whether_gravity_was_removed_upstream():
+    """The accelerometer factor's floor absorbs tilt-filter and grade errors a gravity-including stream
+    has and a gravity-free one (an INS's imu.csv) has not: 0.02 vs 0.01 m/s^2/sqrt(Hz). On a tactical,
+    gravity-free IMU the 0.02 floor starved a drift's lateral onset (the estimated slide shrank to a
+    fraction of the truth); the lower one follows it more closely and flags more of it."""
+    from ogfg.pipeline import evaluate
+    from ogfg.smoother.model import SIGMA_ACCEL_MIN, SIGMA_ACCEL_MIN_GRAVITY_FREE
+    free = simulate("locked_drift", "suburbs", 1, duration_s=400, preset="realistic").drive
+    og = run_og(free)
+    assert og.steps.alignment.gravity_included is False
+    sm = smooth(free, og=og)
+    assert sm.model.options.sigma_accel == pytest.approx(SIGMA_ACCEL_MIN_GRAVITY_FREE)
+    old = smooth(free, og=og, options=SmootherOptions(sigma_accel=SIGMA_ACCEL_MIN))
+    lab = interval_labels(sm)
+    onset = lab["flag"] & (np.abs(lab["slip_lat"]) > 0.1) & (np.abs(lab["slip_lat"]) < 0.4) & \
+        (np.abs(lab["slip_long"]) < 0.05)                              # a slide's lateral onset, wheel rolling
+    ratio = [np.median(-r.slip_velocity()[onset, 1] / -lab["slip_lat"][onset]) for r in (sm, old)]
+    f1 = [flag_scores(r.slip_flags(), lab["flag"])["f1"] for r in (sm, old)]
+    err = [evaluate(free, r.trajectory)[3]["t_err_percent"] for r in (sm, old)]
+    print(f"\nfloor 0.01 vs 0.02: lateral onset estimated {ratio[0]:.2f} / {ratio[1]:.2f} of the truth ({onset.sum()} intervals), F1 {f1[0]:.3f} / "
+          f"{f1[1]:.3f}, error {err[0]:.4f} / {err[1]:.4f} %")
+    assert ratio[0] > ratio[1] + 0.1 and f1[0] > f1[1] and err[0] < err[1]
+    consumer = simulate("nominal", "suburbs", 1, duration_s=120, preset="consumer").drive
+    steps = run_og(consumer).steps
+    assert steps.alignment.gravity_included is True
+    assert build_model(consumer, steps).options.sigma_accel >= SIGMA_ACCEL_MIN

@@ -72,7 +72,7 @@ class SmootherOptions:
     sigma_quant: float | None = None   # encoder quantisation [m] (None: m_per_count / sqrt(12))
     # accelerometer / motion
     sigma_accel: float | None = None   # accel white noise incl. vibration and model error [m/s^2/sqrt(Hz)];
-                                       # None: the larger of SIGMA_ACCEL_MIN and the standstill measurement
+                                       # None: the larger of the floor (accel_floor) and the standstill measurement
     sigma_accel_bias_rw: float = 5e-3  # [m/s^2/sqrt(s)]: also absorbs slowly varying tilt-compensation errors of
                                        # gravity-included MEMS IMUs (which would otherwise pull the gyro bias;
                                        # experiments/table_robustness.py: 1e-3 .. 2e-2 compared)
@@ -203,8 +203,19 @@ def resolve_options(opt: SmootherOptions, steps: OdometrySteps) -> tuple[Smoothe
 
 #: the accelerometer factor's noise floor [m/s^2/sqrt(Hz)]: besides white noise it absorbs what the
 #: planar model leaves out (lever arms, tilt-filter and grade errors, road vibration while driving), none
-#: of which a standstill shows
+#: of which a standstill shows. A stream with gravity removed upstream (an INS's own attitude: Boreas
+#: imu.csv) has no tilt-filter or grade errors, so its floor is half (experiments/table_robustness.py,
+#: realistic preset, session 7: locked drifts smoothed 0.090 / 0.067 -> 0.063 / 0.057 %, drifts 0.072 /
+#: 0.091 -> 0.066 / 0.061 %; the gravity-including consumer preset got worse with a lower floor)
 SIGMA_ACCEL_MIN = 0.02
+SIGMA_ACCEL_MIN_GRAVITY_FREE = 0.01
+
+
+def accel_floor(alignment) -> float:
+    """The accelerometer noise floor for this stream: ``SIGMA_ACCEL_MIN_GRAVITY_FREE`` when the data say
+    gravity was removed upstream (``ImuAlignment.gravity_included`` False), else ``SIGMA_ACCEL_MIN``."""
+    gravity_free = alignment is not None and alignment.gravity_included is False
+    return SIGMA_ACCEL_MIN_GRAVITY_FREE if gravity_free else SIGMA_ACCEL_MIN
 
 
 def measured_noise(opt: SmootherOptions, drive: Drive, steps: OdometrySteps) -> tuple[SmootherOptions, list[str]]:
@@ -231,10 +242,12 @@ def measured_noise(opt: SmootherOptions, drive: Drive, steps: OdometrySteps) -> 
         a = None
         if opt.accel and steps.alignment is not None and steps.alignment.accel_gt is not None:
             a = noise_density(drive.imu.stamps, steps.alignment.accel_gt, mask)
-        opt = replace(opt, sigma_accel=max(SIGMA_ACCEL_MIN, a or 0.0))
+        floor = accel_floor(steps.alignment)
+        opt = replace(opt, sigma_accel=max(floor, a or 0.0))
         if a is not None:
             notes.append(f"accelerometer noise density measured at standstill: {a:.2e} m/s^2/sqrt(Hz) "
-                         f"(factor uses {opt.sigma_accel:.2e}, floor {SIGMA_ACCEL_MIN})")
+                         f"(factor uses {opt.sigma_accel:.2e}, floor {floor:g}"
+                         f"{' for a stream with gravity removed' if floor == SIGMA_ACCEL_MIN_GRAVITY_FREE else ''})")
     return opt, notes
 
 

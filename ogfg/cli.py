@@ -145,8 +145,8 @@ def run_og_on_folder(seq_dir, out_dir, calib=None, gyro="auto", bias_params=None
     from .pipeline import read_checked, write_outputs
 
     with progress.stage(f"reading {seq_dir}"):      # checks against GT: ogfg.checks (corrections: its options)
-        drive, _, check_warnings = read_checked(seq_dir, **(corrections or {}), bias_params=bias_params, gyro=gyro, calib=calib,
-                                                **reader_options)
+        drive, _, check_warnings = read_checked(seq_dir, **(corrections or {}), bias_params=bias_params, gyro=gyro,
+                                                calib=calib, **reader_options)
     with progress.stage(f"OG on {len(drive.encoder)} encoder + {len(drive.imu)} gyro samples"):
         og = run_og(drive, bias_params)
     extra = {"report": og.steps.standstill.summary() + og.steps.alignment.summary()}

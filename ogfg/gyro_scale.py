@@ -18,10 +18,10 @@ errors are time-correlated, so a formal std would be 10-100x too small.
   mounting, so on roads with camber (always the same side) it rotates the gyro by the camber, and
   the body's roll in turns (opposite for left and right) then changes the levelled rate against the
   GT's body z rate by ~2 camber x roll: up to 0.17 % on the simulator's consumer preset (2 % camber,
-  0.4 deg roll per m/s^2), ~0.005 % with a level, gravity-free IMU. Hence ``ASYMMETRY_WARN``.
+  0.4 deg roll per m/s^2), +-0.02 % with a level, gravity-free IMU. Hence ``ASYMMETRY_WARN``.
 
 Conventions: rates in rad/s, yaw positive counter-clockwise (left turns positive); scales relative
-(1 = as logged); trend per hour of drive time (from each drive's first GT-turning grid sample's block).
+(1 = as logged); trend per hour of drive time (counted from each drive's first turning sample).
 """
 from __future__ import annotations
 

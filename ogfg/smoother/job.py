@@ -84,8 +84,8 @@ def run_smooth_on_folder(seq_dir, out_dir, options: SmootherOptions | None = Non
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with progress.stage(f"reading {seq_dir}"):
-        drive, _, check_warnings = read_checked(seq_dir, **(corrections or {}), bias_params=bias_params, gyro=gyro, calib=calib,
-                                                **reader_options)
+        drive, _, check_warnings = read_checked(seq_dir, **(corrections or {}), bias_params=bias_params, gyro=gyro,
+                                                calib=calib, **reader_options)
     with progress.stage("OG (start values and increments)"):
         og = run_og(drive, bias_params)
     from dataclasses import replace

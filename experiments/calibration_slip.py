@@ -48,12 +48,10 @@ def simulated_row(scenario, route, seed, duration):
     row = {"scenario": scenario, "route": route, "seed": seed}
     for label, drop in (("kept", False), ("left out", True)):
         r = calibrate_positions([d], initial=start, drop_inconsistent=drop)
-        warned = [w for w in r.warnings if "do not follow OG" in w]
         row[f"{label}: scale err [%]"] = 100 * (r.calibration.m_per_count / m_ref - 1)
         row[f"{label}: scale std [%]"] = 100 * r.std["m_per_count"] / r.calibration.m_per_count
         if not drop:
-            row["segments"] = r.n_segments
-            row["named"] = int(warned[0].split(" of ")[0]) if warned else 0
+            row["segments"], row["named"] = r.n_segments, r.segments_named
     row["kept |err|/std"] = abs(row["kept: scale err [%]"]) / row["kept: scale std [%]"]
     row["left out |err|/std"] = abs(row["left out: scale err [%]"]) / row["left out: scale std [%]"]
     return row
@@ -72,9 +70,7 @@ def husky_row():
         dd = dataclasses.replace(d, calib=dataclasses.replace(r.calibration, T_gt_radar=d.calib.T_gt_radar))
         row[f"{label}: OG ATE [m]"] = evaluate(dd, run_og(dd).trajectory)[3]["ate_rmse_m"]
         if not drop:
-            warned = [w for w in r.warnings if "do not follow OG" in w]
-            row["segments"] = r.n_segments
-            row["named"] = int(warned[0].split(" of ")[0]) if warned else 0
+            row["segments"], row["named"] = r.n_segments, r.segments_named
     return row
 
 

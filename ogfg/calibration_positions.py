@@ -519,7 +519,8 @@ class PositionCalibrationResult:
     compliance: float | None = None
     compliance_std: float | None = None
     segment_rms: np.ndarray | None = None      # (K,) per-axis fix residual rms of each fitted segment [m]
-    segments_left_out: int = 0                 # segments inconsistent with the fixes (slip), left out of the fit
+    segments_named: int = 0                    # segments inconsistent with the fixes (slip, GNSS jumps), warned
+    segments_left_out: int = 0                 # of those, left out of the fit (drop_inconsistent)
     initial_gyro_scale: float = 1.0            # the gyro_scale OG ran with (eps is relative to it)
 
     @property
@@ -532,7 +533,8 @@ class PositionCalibrationResult:
         return {"method": "positions (OG segments vs GT fixes)", "segment_s": self.segment_s,
                 "n_segments": self.n_segments, "n_fixes": self.n_fixes, "residual_rms_m": self.residual_rms,
                 "residual_sigma_m": self.residual_sigma, "loss": self.loss, "f_scale_m": self.f_scale,
-                "inlier_fraction": self.inlier_fraction, "segments_left_out": self.segments_left_out,
+                "inlier_fraction": self.inlier_fraction, "segments_named": self.segments_named,
+                "segments_left_out": self.segments_left_out,
                 "std_method": self.std_method,
                 "std_inflation": self.inflation, "std_formal": self.std_formal,
                 "gyro_scale_error": self.gyro_scale, "gyro_scale_error_std": self.gyro_scale_std,
@@ -658,7 +660,7 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
     r = model(data, g, L, jac=False)
     seg_rms = segment_rms(data, r)
     bad, msg = inconsistent_segments(data, seg_rms, names)
-    left_out = 0
+    named, left_out = int(bad.sum()), 0
     if bad.any() and drop_inconsistent and int((~bad).sum()) >= MIN_SEGMENTS:
         left_out = int(bad.sum())
         data = keep_segments(data, ~bad)
@@ -715,4 +717,4 @@ def calibrate_positions(drives: list[Drive], initial: Calibration | None = None,
                                      float(np.mean(rn < c)), init, warnings, reps,
                                      compliance=float(g[4]) if fit_compliance else None,
                                      compliance_std=float(sd[4]) if fit_compliance else None, segment_rms=seg_rms,
-                                     segments_left_out=left_out, initial_gyro_scale=drives[0].calib.gyro_scale)
+                                     segments_named=named, segments_left_out=left_out, initial_gyro_scale=drives[0].calib.gyro_scale)

@@ -118,10 +118,20 @@ def turning_rates(drive: Drive, yaw_rate=None):
     return g[turn], w_gt[turn], w[turn]
 
 
-def gyro_scale(drive: Drive, yaw_rate=None) -> float | None:
+def synced_turning_rates(drive: Drive, bias_params=None):
+    """(IMU lag [s] or None, :func:`turning_rates` of the yaw rate OG integrates with ``bias_params``)
+    with the IMU clock first aligned by that lag (:func:`imu_lag`): a late IMU tilts the slope (20 ms:
+    +0.26 %). What the run check and ``ogfg calibrate``'s gyro-scale fit measure."""
+    lag = imu_lag(drive)
+    synced = apply_corrections(drive, imu_time_offset_s=lag) if lag else drive
+    return lag, turning_rates(synced, og_yaw_rate(synced, bias_params))
+
+
+def gyro_scale(drive: Drive, yaw_rate=None, turning=None) -> float | None:
     """Slope of the gyro yaw rate (``yaw_rate`` at the IMU stamps, default the z axis as logged) on the
-    GT yaw rate while turning, with an offset (the bias) (None: too little turning)."""
-    tr = turning_rates(drive, yaw_rate)
+    GT yaw rate while turning, with an offset (the bias) (None: too little turning); ``turning``: the
+    samples of :func:`turning_rates` when already at hand."""
+    tr = turning_rates(drive, yaw_rate) if turning is None else turning
     if tr is None:
         return None
     _, w_gt, w = tr
@@ -178,9 +188,8 @@ def check_drive(drive: Drive, bias_params=None) -> tuple[dict, list[str]]:
     if not _gt_usable(drive):
         return {}, ["ground truth without yaw rate / velocities (positions only): gyro scale and sensor clocks "
                     "not checked against it"]
-    lag = imu_lag(drive)
-    synced = apply_corrections(drive, imu_time_offset_s=lag) if lag else drive    # a lag tilts the slope
-    vals = {"gyro_scale": gyro_scale(synced, og_yaw_rate(synced, bias_params)), "imu_lag_s": lag,
+    lag, turning = synced_turning_rates(drive, bias_params)
+    vals = {"gyro_scale": gyro_scale(drive, turning=turning), "imu_lag_s": lag,
             "encoder_lag_s": encoder_lag(drive)}
     dy = wheel_yaw_error(drive.gt, drive.calib)
     vals["wheel_yaw_error_deg"] = None if dy is None else float(np.degrees(dy))

@@ -1,8 +1,9 @@
 """The gyro's yaw-rate scale against a GT yaw rate (``ogfg calibrate`` with GT velocities).
 
 What is measured is the yaw rate OG integrates (:func:`ogfg.checks.og_yaw_rate`: times the drive's
-own ``gyro_scale``, levelled on a tilted IMU), the IMU clock first aligned with the GT
-(:func:`ogfg.checks.imu_lag`), against the GT yaw rate on the samples where the GT turns. Every fit
+own ``gyro_scale``, levelled on a tilted IMU), the IMU clock first aligned with the GT, against the
+GT yaw rate on the samples where the GT turns (:func:`ogfg.checks.synced_turning_rates`, as the run
+check measures it). Every fit
 is a regression with one offset (the gyro bias, slowly drifting) per ``BLOCK_S`` block of each
 drive; its std comes from the blocks' spread (a cluster-robust sandwich over blocks): GT yaw-rate
 errors are time-correlated, so a formal std would be 10-100x too small.
@@ -115,10 +116,7 @@ def _turning_samples(drives: list[Drive]):
     for d in drives:                                      # a loop per drive
         if d.gt is None or d.gt.yaw_rate is None:         # nothing to measure against
             continue
-        lag = checks.imu_lag(d)
-        if lag:          # a late IMU clock tilts the slope (consumer preset, 20 ms: +0.26 %, std x6)
-            d = checks.apply_corrections(d, imu_time_offset_s=lag)
-        tr = checks.turning_rates(d, checks.og_yaw_rate(d))
+        tr = checks.synced_turning_rates(d)[1]            # IMU clock aligned (20 ms late: +0.26 %, std x6)
         if tr is None:
             continue
         g, x, y = tr

@@ -195,7 +195,7 @@ def test_gnss_noise_that_changes_within_a_recording_is_named_too():
     dropped = calibrate_positions([noisy], initial=_start(truth), drop_inconsistent=True)
     msg = next(w for w in kept.warnings if "do not follow OG" in w)
     assert "GNSS jumps" in msg and dropped.segments_left_out >= 3
-    assert int(msg.split(" of ")[0]) <= 6                       # the noisy half, not the clean one
+    assert kept.segments_named <= 6 and msg.startswith(f"{kept.segments_named} of ")   # the noisy half, not the clean one
     m_ref = res.horizontal_m_per_count()
     for r in (kept, dropped):
         e = r.calibration.m_per_count / m_ref - 1

@@ -112,11 +112,17 @@ def _tilted(scale_z, tilt_deg, seed=3, scenario="nominal"):
     return simulate(scenario, "suburbs", seed=seed, duration_s=300, preset="consumer", imu=imu)
 
 
-def test_gyro_scale_is_measured_on_the_yaw_rate_og_integrates():
+@pytest.fixture(scope="module")
+def tilted15():
+    """A consumer drive with its IMU mounted 15 deg nose-up and no gyro scale error."""
+    return _tilted(0.0, 15.0).drive
+
+
+def test_gyro_scale_is_measured_on_the_yaw_rate_og_integrates(tilted15):
     """A tilted IMU's z axis sees cos(tilt) of the yaw rate; OG levels the gyro (ogfg.imu_alignment), so
     the scale that matters -- and that --gyro-scale / the calibration correct -- is the levelled one.
     On the raw z axis a 15 deg mount reads 3.4 % low and would be 'corrected' twice."""
-    d = _tilted(0.0, 15.0).drive
+    d = tilted15
     vals, warns = checks.check_drive(d)
     assert abs(vals["gyro_scale"] - 1) < 0.001 and not any("gyro scale" in w for w in warns)
     res = _tilted(0.005, 6.0)
@@ -126,13 +132,13 @@ def test_gyro_scale_is_measured_on_the_yaw_rate_og_integrates():
     assert checks.check_drive(raw)[0]["gyro_scale"] == pytest.approx(1.005, abs=0.001)
 
 
-def test_the_gyro_check_measures_the_yaw_rate_of_the_user_s_imu_options():
+def test_the_gyro_check_measures_the_yaw_rate_of_the_user_s_imu_options(tilted15):
     """The check must measure what OG will integrate: with --imu-tilt none on a 15 deg mount OG
     integrates the raw z axis (cos 15 deg = 3.4 % low), and the check has to say so instead of
     measuring its own auto-levelled rate."""
     from ogfg.imu_alignment import AlignmentOptions
     from ogfg.og import BiasParams
-    d = _tilted(0.0, 15.0).drive
+    d = tilted15
     level = BiasParams(imu=AlignmentOptions(tilt="none"))
     vals, warns = checks.check_drive(d, level)
     assert vals["gyro_scale"] == pytest.approx(np.cos(np.radians(15.0)), abs=0.002)
